@@ -1,0 +1,351 @@
+"""The scene format: one YAML file is one experiment.
+
+Every field carries its unit in its name (``_m``, ``_s``, ``_mps``, ``_deg``, ...) and a
+description with its default; ``mavsim scene show FILE`` prints the fully resolved scene.
+Unknown keys are rejected so that a typo never silently falls back to a default.
+Later subsystems (channel, optimizers, policies) add their own sections here.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Fraction = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+
+
+class _Section(BaseModel):
+    """Base of every scene section: strict keys, immutable, finite numbers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Road(_Section):
+    """Road geometry. Positions along the road are arc lengths ``s`` in metres."""
+
+    kind: Literal["straight", "curved", "winding"] = Field(
+        "straight",
+        description="straight; curved (one bend of radius curve_radius_m starting at "
+        "curve_start_m); winding (alternating bends, radius curve_radius_m, "
+        "each bend_length_m long). Default straight.",
+    )
+    lanes: int = Field(3, ge=1, le=8, description="Number of lanes, all one direction. Default 3.")
+    lane_width_m: float = Field(3.5, ge=2.0, le=6.0, description="Lane width in m. Default 3.5.")
+    length_m: float = Field(
+        3000.0, ge=200.0, le=50_000.0, description="Road length in m. Default 3000."
+    )
+    shoulder_width_m: float = Field(
+        2.5, ge=0.0, le=10.0, description="Paved shoulder on each side in m. Default 2.5."
+    )
+    curve_radius_m: float = Field(
+        250.0, ge=30.0, le=100_000.0,
+        description="Bend radius in m (curved, winding). Default 250.",
+    )
+    curve_start_m: float = Field(
+        300.0, ge=0.0, description="Arc length where the bend starts, in m (curved, winding). "
+        "Default 300.",
+    )
+    bend_length_m: float = Field(
+        250.0, ge=10.0, description="Arc length of each bend in m (curved: the single bend; "
+        "winding: each alternating bend). Default 250.",
+    )
+    curve_direction: Literal["left", "right"] = Field(
+        "left", description="Direction of the first bend. Default left."
+    )
+
+
+class SpeedDistribution(_Section):
+    """Truncated Gaussian speed N(mean, std^2) restricted to [min, max], in m/s."""
+
+    mean_mps: NonNegFloat = Field(27.0, description="Mean in m/s. Default 27.")
+    std_mps: NonNegFloat = Field(3.0, description="Standard deviation in m/s. Default 3.")
+    min_mps: NonNegFloat = Field(20.0, description="Lower bound in m/s. Default 20.")
+    max_mps: NonNegFloat = Field(33.0, description="Upper bound in m/s. Default 33.")
+
+    @model_validator(mode="after")
+    def _bounds(self) -> SpeedDistribution:
+        if self.min_mps > self.max_mps:
+            raise ValueError(
+                f"min_mps ({self.min_mps}) must be <= max_mps ({self.max_mps})"
+            )
+        return self
+
+
+class VehicleType(_Section):
+    """Size and share of one vehicle type."""
+
+    share: Fraction = Field(description="Fraction of vehicles of this type (0..1).")
+    length_m: PositiveFloat = Field(description="Length in m.")
+    width_m: PositiveFloat = Field(description="Width in m.")
+    height_m: PositiveFloat = Field(description="Height in m.")
+
+
+def _default_types() -> dict[str, VehicleType]:
+    return {
+        "car": VehicleType(share=0.65, length_m=4.5, width_m=1.8, height_m=1.5),
+        "van": VehicleType(share=0.2, length_m=5.5, width_m=2.0, height_m=2.3),
+        "truck": VehicleType(share=0.15, length_m=12.0, width_m=2.5, height_m=3.6),
+    }
+
+
+class Traffic(_Section):
+    """Traffic by the paper's model: a Poisson point process per lane and truncated-Gaussian
+    speeds; constant velocity and lane following over the CP interval."""
+
+    density_per_km_per_lane: PositiveFloat = Field(
+        20.0, le=200.0, description="PPP density rho in vehicles per km per lane. Default 20."
+    )
+    interval_m: tuple[float, float] = Field(
+        (-150.0, 900.0),
+        description="Interval [a, b] of the PPP, in m of arc length relative to the ego's "
+        "start. Extended forward when fewer than cp.volunteers vehicles lie ahead of the "
+        "ego. Default [-150, 900].",
+    )
+    min_gap_m: NonNegFloat = Field(
+        10.0,
+        description="Hard-core gap between vehicle centres in one lane, in m. 0 gives the "
+        "pure PPP (exponential gaps of rate rho, which may overlap vehicles); > 0 draws "
+        "gaps min_gap + Exp with the mean kept at 1/rho. Default 10.",
+    )
+    speed: SpeedDistribution = Field(default_factory=SpeedDistribution)
+    types: dict[Literal["car", "van", "truck"], VehicleType] = Field(
+        default_factory=_default_types,
+        description="Vehicle types with share and size. Default car 0.65, van 0.2, truck 0.15.",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> Traffic:
+        a, b = self.interval_m
+        if not (math.isfinite(a) and math.isfinite(b)) or a >= b:
+            raise ValueError(f"interval_m must be finite with a < b, got [{a}, {b}]")
+        if not self.types:
+            raise ValueError("types must name at least one of car, van, truck")
+        total = sum(t.share for t in self.types.values())
+        if total <= 0:
+            raise ValueError("types shares must sum to more than 0")
+        if self.min_gap_m >= 1000.0 / self.density_per_km_per_lane:
+            raise ValueError(
+                f"min_gap_m ({self.min_gap_m}) must be below the mean gap 1/rho "
+                f"({1000.0 / self.density_per_km_per_lane:.1f} m)"
+            )
+        return self
+
+
+class Ego(_Section):
+    """The ego vehicle: the one that asks for help."""
+
+    lane: int = Field(1, ge=0, description="Lane index, 0 = rightmost. Default 1.")
+    speed_mps: NonNegFloat = Field(25.0, le=70.0, description="Speed in m/s. Default 25.")
+    start_m: NonNegFloat = Field(
+        200.0, description="Arc length of the ego's start in m. Default 200."
+    )
+    type: Literal["car", "van", "truck"] = Field("car", description="Vehicle type. Default car.")
+
+
+class Placement(_Section):
+    """Shares of pedestrian placements (normalised to sum to 1)."""
+
+    roadside: Fraction = Field(0.4, description="Beyond the shoulder. Default 0.4.")
+    shoulder: Fraction = Field(0.4, description="On the paved shoulder. Default 0.4.")
+    crossing: Fraction = Field(0.2, description="On the carriageway, crossing. Default 0.2.")
+
+    @model_validator(mode="after")
+    def _positive(self) -> Placement:
+        if self.roadside + self.shoulder + self.crossing <= 0:
+            raise ValueError("placement shares must sum to more than 0")
+        return self
+
+
+class Pedestrians(_Section):
+    """Pedestrians: the objects to detect."""
+
+    count: int | None = Field(
+        12, ge=0, le=500, description="Number of pedestrians; null to use density_per_km. "
+        "Default 12.",
+    )
+    density_per_km: NonNegFloat | None = Field(
+        None, le=2000.0, description="Poisson density in pedestrians per km of road over "
+        "interval_m, used when count is null. Default null.",
+    )
+    interval_m: tuple[float, float] = Field(
+        (15.0, 250.0),
+        description="Interval of arc length ahead of the ego's start where pedestrians "
+        "stand, in m. Default [15, 250].",
+    )
+    placement: Placement = Field(default_factory=Placement)
+    walking_speed_mps: tuple[float, float] = Field(
+        (0.8, 1.8), description="Walking speed range [min, max] in m/s (uniform). "
+        "Default [0.8, 1.8].",
+    )
+    height_m: tuple[float, float] = Field(
+        (1.5, 1.95), description="Height range [min, max] in m (uniform). Default [1.5, 1.95].",
+    )
+    walking_share: Fraction = Field(
+        0.6, description="Fraction walking (the rest stand). Default 0.6."
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> Pedestrians:
+        if self.count is None and self.density_per_km is None:
+            raise ValueError("give count or density_per_km")
+        if self.count is not None and self.density_per_km is not None:
+            raise ValueError("give count or density_per_km, not both (set count: null)")
+        for name in ("interval_m", "walking_speed_mps", "height_m"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"{name} must be [min, max] with min <= max, got [{lo}, {hi}]")
+        if self.walking_speed_mps[0] < 0:
+            raise ValueError("walking_speed_mps must be >= 0")
+        if not 0.5 <= self.height_m[0] <= self.height_m[1] <= 2.5:
+            raise ValueError("height_m must lie within [0.5, 2.5] m")
+        return self
+
+
+class Distractors(_Section):
+    """Roadside objects that a detector must not mistake for people."""
+
+    density_per_km: NonNegFloat = Field(
+        60.0, le=2000.0, description="Poles, signs and trees per km, both sides. Default 60."
+    )
+    tree_share: Fraction = Field(0.4, description="Fraction of trees. Default 0.4.")
+    sign_share: Fraction = Field(0.3, description="Fraction of signs (rest: poles). Default 0.3.")
+
+
+class Incident(_Section):
+    """A stopped-vehicle scene (an accident) with people around it."""
+
+    at_m: NonNegFloat = Field(description="Arc length ahead of the ego's start, in m.")
+    lane: int = Field(0, ge=0, description="Lane of the stopped vehicles. Default 0.")
+    vehicles: int = Field(2, ge=1, le=6, description="Stopped vehicles. Default 2.")
+    pedestrians: int = Field(3, ge=0, le=20, description="People standing around. Default 3.")
+
+
+class Weather(_Section):
+    """Fog by the atmospheric scattering model I = J t + A (1 - t), t = exp(-beta d)."""
+
+    fog_mor_m: PositiveFloat | None = Field(
+        80.0, description="Meteorological optical range in m; null for clear weather. "
+        "Default 80 (dense fog).",
+    )
+    contrast_threshold: float = Field(
+        0.05, gt=0, lt=1, description="Contrast threshold defining the MOR: "
+        "beta = -ln(threshold) / MOR (0.05 gives 2.996 / MOR, the WMO definition). "
+        "Default 0.05.",
+    )
+    airlight: Fraction = Field(
+        0.8, description="Fog brightness A as a fraction of full white. Default 0.8."
+    )
+    daylight: float = Field(
+        1.0, ge=0.05, le=1.5, description="Scene illumination factor on surface colours. "
+        "Default 1.0.",
+    )
+
+    @property
+    def beta_per_m(self) -> float:
+        """Extinction coefficient beta in 1/m (0 in clear weather)."""
+        if self.fog_mor_m is None:
+            return 0.0
+        return -math.log(self.contrast_threshold) / self.fog_mor_m
+
+
+class Camera(_Section):
+    """Forward camera on every vehicle. The paper's motion-blur constants e, r, u, z, Q, phi
+    live here: blur length L = v e (r cos phi - u Q sin phi) / (v e u sin phi + z u) pixels,
+    which is v e r / (z u) at phi = 0."""
+
+    width_px: int = Field(320, ge=16, le=4096, description="Image width in px. Default 320.")
+    height_px: int = Field(192, ge=16, le=4096, description="Image height in px. Default 192.")
+    focal_length_mm: PositiveFloat = Field(
+        3.6, description="Focal length r in mm. Default 3.6."
+    )
+    pixel_size_um: PositiveFloat = Field(
+        13.0, description="Pixel size u in micrometres (binned sensor). Default 13, which "
+        "with r = 3.6 mm gives f = 277 px and a 60 degree horizontal field of view at 320 px.",
+    )
+    exposure_s: NonNegFloat = Field(
+        0.005, le=0.5, description="Exposure time e in s. Default 0.005."
+    )
+    mount_height_m: float = Field(
+        1.4, gt=0.2, le=5.0, description="Camera height above the road in m. Default 1.4."
+    )
+    pitch_deg: float = Field(
+        2.0, ge=-30, le=30, description="Downward pitch in degrees. Default 2."
+    )
+    blur_object_distance_m: PositiveFloat = Field(
+        10.0, description="z: perpendicular distance from the moving object to the pinhole "
+        "used by the blur model, in m. Default 10.",
+    )
+    blur_start_px: NonNegFloat = Field(
+        0.0, description="Q: start position of the object in the image in px. Default 0.",
+    )
+    blur_angle_deg: float = Field(
+        0.0, ge=0, lt=90, description="phi: angle between motion and image plane in "
+        "degrees. Default 0.",
+    )
+    noise_std_dn: NonNegFloat = Field(
+        2.0, le=50.0, description="Gaussian sensor noise std in digital numbers. Default 2.",
+    )
+    max_range_m: PositiveFloat = Field(
+        400.0, le=5000.0, description="Objects beyond this distance are not drawn, in m. "
+        "Default 400.",
+    )
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length in pixels, r / u."""
+        return self.focal_length_mm * 1e-3 / (self.pixel_size_um * 1e-6)
+
+
+class CooperativePerception(_Section):
+    """The cooperative-perception session."""
+
+    volunteers: int = Field(10, ge=1, le=64, description="N volunteers. Default 10.")
+    select: int = Field(3, ge=0, description="M helpers to select. Default 3.")
+    interval_s: PositiveFloat = Field(2.0, le=120.0, description="CP interval T in s. Default 2.")
+    dt_s: PositiveFloat = Field(0.1, le=10.0, description="Time step dt in s. Default 0.1.")
+
+    @model_validator(mode="after")
+    def _check(self) -> CooperativePerception:
+        if self.select > self.volunteers:
+            raise ValueError(
+                f"select (M = {self.select}) must be <= volunteers (N = {self.volunteers})"
+            )
+        if self.dt_s > self.interval_s:
+            raise ValueError(f"dt_s ({self.dt_s}) must be <= interval_s ({self.interval_s})")
+        return self
+
+
+class Scene(_Section):
+    """One experiment."""
+
+    name: str = Field("scene", min_length=1, max_length=100, description="Scene name.")
+    description: str = Field("", max_length=2000, description="Free text.")
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="Master seed. Default 0.")
+    road: Road = Field(default_factory=Road)
+    traffic: Traffic = Field(default_factory=Traffic)
+    ego: Ego = Field(default_factory=Ego)
+    pedestrians: Pedestrians = Field(default_factory=Pedestrians)
+    distractors: Distractors = Field(default_factory=Distractors)
+    incidents: list[Incident] = Field(default_factory=list, max_length=20)
+    weather: Weather = Field(default_factory=Weather)
+    camera: Camera = Field(default_factory=Camera)
+    cp: CooperativePerception = Field(default_factory=CooperativePerception)
+
+    @model_validator(mode="after")
+    def _cross(self) -> Scene:
+        if self.ego.lane >= self.road.lanes:
+            raise ValueError(
+                f"ego.lane ({self.ego.lane}) must be < road.lanes ({self.road.lanes})"
+            )
+        for k, inc in enumerate(self.incidents):
+            if inc.lane >= self.road.lanes:
+                raise ValueError(
+                    f"incidents.{k}.lane ({inc.lane}) must be < road.lanes ({self.road.lanes})"
+                )
+        if self.ego.type not in self.traffic.types:
+            raise ValueError(f"ego.type {self.ego.type!r} must be one of traffic.types")
+        return self

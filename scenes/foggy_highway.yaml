@@ -1,0 +1,81 @@
+# The default experiment: a three-lane highway in dense fog.
+# The ego (lane 1) asks its N = 10 volunteers for help and selects M = 3 helpers. Pedestrians
+# stand on the shoulder and cross the carriageway ahead, among poles, signs and trees that a
+# detector must not take for people.
+# Units are in the field names: _m metres, _s seconds, _mps metres per second, _deg degrees,
+# _px pixels, _mm millimetres, _um micrometres, _dn digital numbers.
+# clear_highway.yaml and dense_fog.yaml are this scene with only weather.fog_mor_m changed:
+# keep them in step. `mavsim scene show FILE` prints any scene fully resolved.
+name: foggy_highway
+description: >-
+  Default. Three-lane highway in dense fog (80 m optical range); the ego asks 10 volunteers
+  and selects 3 helpers; pedestrians ahead on the shoulder and crossing.
+seed: 1                           # master seed: same seed, same traffic and pedestrians
+
+road:
+  kind: straight                  # straight | curved | winding
+  lanes: 3                        # lanes, all one direction
+  lane_width_m: 3.5               # m
+  length_m: 3000.0                # m of arc length
+  shoulder_width_m: 2.5           # m, paved shoulder on each side
+
+traffic:
+  density_per_km_per_lane: 20.0   # vehicles per km per lane (PPP rate rho)
+  interval_m: [-150.0, 900.0]     # [a, b] in m of arc length relative to the ego's start
+  min_gap_m: 10.0                 # m between vehicle centres in one lane (hard core)
+  speed:                          # truncated Gaussian, m/s
+    mean_mps: 27.0                # 97 km/h
+    std_mps: 3.0
+    min_mps: 20.0
+    max_mps: 33.0
+  types:                          # share (0..1) and size in m
+    car: {share: 0.65, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+    van: {share: 0.20, length_m: 5.5, width_m: 2.0, height_m: 2.3}
+    truck: {share: 0.15, length_m: 12.0, width_m: 2.5, height_m: 3.6}
+
+ego:
+  lane: 1                         # lane index, 0 = rightmost
+  speed_mps: 25.0                 # m/s (90 km/h)
+  start_m: 200.0                  # m of arc length
+  type: car                       # car | van | truck
+
+pedestrians:
+  count: 12                       # people (or count: null and density_per_km: per km)
+  interval_m: [15.0, 250.0]       # m of arc length ahead of the ego's start
+  placement:                      # shares, normalised to sum to 1
+    roadside: 0.2                 # beyond the shoulder
+    shoulder: 0.5                 # on the paved shoulder
+    crossing: 0.3                 # on the carriageway, crossing
+  walking_speed_mps: [0.8, 1.8]   # m/s, uniform in [min, max]
+  height_m: [1.5, 1.95]           # m, uniform in [min, max]
+  walking_share: 0.6              # fraction walking; the rest stand
+
+distractors:
+  density_per_km: 60.0            # poles, signs and trees per km, both sides together
+  tree_share: 0.4                 # fraction of trees
+  sign_share: 0.3                 # fraction of signs; the rest are poles
+
+incidents: []                     # no accident scene
+
+weather:
+  fog_mor_m: 80.0                 # m, meteorological optical range (dense fog); null = clear
+  contrast_threshold: 0.05        # defines the MOR: beta = -ln(0.05) / MOR = 0.037 1/m
+  airlight: 0.8                   # fog brightness A, fraction of full white (0..1)
+  daylight: 1.0                   # illumination factor on surface colours
+
+camera:                           # forward camera on every vehicle
+  width_px: 320
+  height_px: 192
+  focal_length_mm: 3.6            # mm (r); with pixel_size_um 13 gives f = 277 px, 60 deg HFOV
+  pixel_size_um: 13.0             # um (u), binned sensor
+  exposure_s: 0.005               # s (e), drives motion blur
+  mount_height_m: 1.4             # m above the road
+  pitch_deg: 2.0                  # deg, downward
+  noise_std_dn: 2.0               # digital numbers, Gaussian sensor noise
+  max_range_m: 400.0              # m, nothing is drawn beyond
+
+cp:                               # the cooperative-perception session
+  volunteers: 10                  # N volunteers asked
+  select: 3                       # M helpers selected (M <= N)
+  interval_s: 2.0                 # s, CP interval T
+  dt_s: 0.1                       # s, time step

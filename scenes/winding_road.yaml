@@ -1,0 +1,67 @@
+# A winding two-lane country road in moderate fog. The first bend (left, radius 150 m)
+# starts 50 m ahead of the ego; an accident 200 m ahead of the ego lies 150 m into that bend,
+# about 1 rad (57 deg) round it, so the line of sight cuts some 18 m into the dense trees on the
+# inside of the bend: the ego cannot see the scene, a helper further round the bend can.
+# Units are in the field names: _m metres, _s seconds, _mps metres per second, _deg degrees.
+# Fields left out take their defaults; `mavsim scene show FILE` prints them all.
+name: winding_road
+description: >-
+  Winding two-lane road in moderate fog (150 m optical range); a bend and dense roadside trees
+  hide an accident 200 m ahead from the ego; a helper ahead in the bend sees it.
+seed: 7                           # master seed
+
+road:
+  kind: winding                   # alternating left/right bends
+  lanes: 2                        # lanes, all one direction
+  lane_width_m: 3.25              # m
+  length_m: 3000.0                # m of arc length
+  shoulder_width_m: 1.0           # m, narrow shoulder on each side
+  curve_radius_m: 150.0           # m, radius of every bend
+  curve_start_m: 250.0            # m of arc length: the first bend starts 50 m ahead of the ego
+  bend_length_m: 200.0            # m of arc length of each bend (about 76 deg at 150 m)
+  curve_direction: left           # direction of the first bend
+
+traffic:
+  density_per_km_per_lane: 15.0   # vehicles per km per lane (PPP rate rho)
+  interval_m: [-100.0, 700.0]     # [a, b] in m of arc length relative to the ego's start
+  min_gap_m: 10.0                 # m between vehicle centres in one lane (hard core)
+  speed:                          # truncated Gaussian, m/s
+    mean_mps: 20.0                # 72 km/h
+    std_mps: 2.0
+    min_mps: 15.0
+    max_mps: 25.0
+
+ego:
+  lane: 1                         # lane index, 0 = rightmost: the accident blocks lane 0
+  speed_mps: 20.0                 # m/s (72 km/h)
+  start_m: 200.0                  # m of arc length
+  type: car                       # car | van | truck
+
+pedestrians:
+  count: 4                        # people besides those at the accident
+  interval_m: [15.0, 250.0]       # m of arc length ahead of the ego's start
+  placement:                      # shares, normalised to sum to 1
+    roadside: 0.5                 # beyond the shoulder
+    shoulder: 0.4                 # on the paved shoulder
+    crossing: 0.1                 # on the carriageway, crossing
+
+distractors:
+  density_per_km: 200.0           # poles, signs and trees per km, both sides together
+  tree_share: 0.85                # mostly trees: they hide the inside of the bends
+  sign_share: 0.05                # fraction of signs; the rest are poles
+
+incidents:                        # stopped vehicles with people around them
+  - at_m: 200.0                   # m of arc length ahead of the ego's start (in the bend)
+    lane: 0                       # lane of the stopped vehicles
+    vehicles: 2                   # stopped vehicles
+    pedestrians: 4                # people standing around them
+
+weather:
+  fog_mor_m: 150.0                # m, meteorological optical range (moderate fog)
+  airlight: 0.8                   # fog brightness A, fraction of full white (0..1)
+
+cp:                               # the cooperative-perception session
+  volunteers: 8                   # N volunteers asked
+  select: 2                       # M helpers selected (M <= N)
+  interval_s: 2.0                 # s, CP interval T
+  dt_s: 0.1                       # s, time step

@@ -1,0 +1,3 @@
+road:
+  lanes: [3, 4
+  kind: straight

@@ -1,0 +1,2 @@
+camera:
+  width_px: 0

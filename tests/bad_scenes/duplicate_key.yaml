@@ -1,0 +1,3 @@
+road:
+  lanes: 2
+  lanes: 3

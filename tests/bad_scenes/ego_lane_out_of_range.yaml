@@ -1,0 +1,5 @@
+# lanes are 0 and 1 only
+road:
+  lanes: 2
+ego:
+  lane: 2

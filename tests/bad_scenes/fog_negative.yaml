@@ -1,0 +1,2 @@
+weather:
+  fog_mor_m: -10.0

@@ -1,0 +1,5 @@
+road:
+  lanes: 2
+incidents:
+  - at_m: 200.0
+    lane: 5

@@ -1,0 +1,2 @@
+traffic:
+  interval_m: [-150.0, .inf]

@@ -1,0 +1,4 @@
+# M helpers cannot exceed N volunteers
+cp:
+  volunteers: 3
+  select: 5

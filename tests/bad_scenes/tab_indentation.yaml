@@ -1,0 +1,2 @@
+road:
+	lanes: 3

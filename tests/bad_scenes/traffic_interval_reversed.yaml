@@ -1,0 +1,3 @@
+# a >= b
+traffic:
+  interval_m: [500.0, 100.0]

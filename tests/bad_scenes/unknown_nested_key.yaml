@@ -1,0 +1,3 @@
+# typo in a field name
+road:
+  lanse: 3

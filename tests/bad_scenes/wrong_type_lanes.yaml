@@ -1,0 +1,3 @@
+# road.lanes must be an integer
+road:
+  lanes: three

@@ -1,0 +1,2 @@
+# name must be a string
+name: 123

@@ -1,0 +1,2 @@
+# a section must be a mapping, not a number
+road: 5
