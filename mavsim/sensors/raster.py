@@ -53,6 +53,10 @@ MAX_SPANS_PER_ROW = 64
 def poly_spans(uv, s, e, h, w, ox, oy, xs, spans):
     """Scanline spans (row, x_begin, x_end) of polygon rows uv[s:e] clipped to an h x w buffer
     at offset (ox, oy): pixel centres inside the polygon (even-odd rule, half-open); returns count.
+
+    Each edge deposits its crossings into the rows it spans (``xs`` is an (h, K) scratch with
+    K = MAX_SPANS_PER_ROW crossings per row), so the cost is the number of crossings, not
+    rows x edges.
     """
     m = e - s
     if m < 3:
@@ -63,30 +67,41 @@ def poly_spans(uv, s, e, h, w, ox, oy, xs, spans):
         vmax = max(vmax, uv[k, 1])
     y0 = max(int(math.ceil(vmin)) - oy, 0)
     y1 = min(int(math.ceil(vmax)) - oy, h)  # exclusive
+    if y1 <= y0:
+        return 0
+    kmax = xs.shape[1]
+    ncross = np.zeros(y1 - y0, np.int64)
+    for k in range(m):
+        ax, ay = uv[s + k, 0], uv[s + k, 1]
+        j = s + (k + 1) % m
+        bx, by = uv[j, 0], uv[j, 1]
+        if ay == by:
+            continue
+        lo, hi = (ay, by) if ay < by else (by, ay)
+        r0 = max(int(math.ceil(lo)) - oy, y0)
+        r1 = min(int(math.ceil(hi)) - oy, y1)
+        slope = (bx - ax) / (by - ay)
+        for r in range(r0, r1):
+            c = ncross[r - y0]
+            if c < kmax:
+                xs[r, c] = ax + (r + oy - ay) * slope
+                ncross[r - y0] = c + 1
     cap = spans.shape[0]
     count = 0
-    for y in range(y0, y1):
-        yc = y + oy
-        n = 0
-        for k in range(m):
-            ax, ay = uv[s + k, 0], uv[s + k, 1]
-            j = s + (k + 1) % m
-            bx, by = uv[j, 0], uv[j, 1]
-            if (ay <= yc < by) or (by <= yc < ay):
-                xs[n] = ax + (yc - ay) * (bx - ax) / (by - ay)
-                n += 1
+    for r in range(y0, y1):
+        n = ncross[r - y0]
         for i in range(1, n):  # insertion sort of the crossings
-            v = xs[i]
+            v = xs[r, i]
             j = i - 1
-            while j >= 0 and xs[j] > v:
-                xs[j + 1] = xs[j]
+            while j >= 0 and xs[r, j] > v:
+                xs[r, j + 1] = xs[r, j]
                 j -= 1
-            xs[j + 1] = v
+            xs[r, j + 1] = v
         for i in range(0, n - 1, 2):
-            xa = max(int(math.ceil(xs[i])) - ox, 0)
-            xb = min(int(math.ceil(xs[i + 1])) - ox, w)
+            xa = max(int(math.ceil(xs[r, i])) - ox, 0)
+            xb = min(int(math.ceil(xs[r, i + 1])) - ox, w)
             if xb > xa and count < cap:
-                spans[count, 0] = y
+                spans[count, 0] = r
                 spans[count, 1] = xa
                 spans[count, 2] = xb
                 count += 1
@@ -132,7 +147,7 @@ def fill_surface(ids, albedo, depth, trans, uv, s, e, lid, rgb, pl, planar, xn, 
                 depth[y, x] = d
                 q = min(d * lut_per_m, last + 0.999)
                 k = int(q)
-                trans[y, x] = t_lut[k] + (t_lut[k + 1] - t_lut[k]) * (q - k)
+                trans[y, x] = np.float32(t_lut[k] + (t_lut[k + 1] - t_lut[k]) * (q - k))
 
 
 @njit(cache=True)
@@ -240,16 +255,24 @@ def painter_order(rect, bbox, valid, cam_s, cam_l):
 
 @njit(cache=True, fastmath=True)
 def shade(albedo, trans, grain, airlight, img):
-    """Koschmieder fog per pixel: I = J t + A (1 - t), with J the albedo times surface grain."""
-    h, w = trans.shape
-    for y in range(h):
-        for x in range(w):
-            t = trans[y, x]
-            base = airlight * (1.0 - t) + 0.5
-            gt = grain[y, x] * t
-            for c in range(3):
-                v = base + albedo[y, x, c] * gt
-                img[y, x, c] = np.uint8(min(max(v, 0.0), 255.0))
+    """Koschmieder fog per pixel: I = J t + A (1 - t), with J the albedo times surface grain.
+
+    Flat float32 loops so that LLVM vectorises them.
+    """
+    n = trans.size
+    a = albedo.reshape(3 * n)
+    o = img.reshape(3 * n)
+    t_ = trans.reshape(n)
+    g_ = grain.reshape(n)
+    lo, hi = np.float32(0.0), np.float32(255.0)
+    half = np.float32(0.5)
+    for i in range(n):
+        t = t_[i]
+        base = airlight - airlight * t + half
+        g = g_[i] * t
+        o[3 * i] = np.uint8(min(max(base + np.float32(a[3 * i]) * g, lo), hi))
+        o[3 * i + 1] = np.uint8(min(max(base + np.float32(a[3 * i + 1]) * g, lo), hi))
+        o[3 * i + 2] = np.uint8(min(max(base + np.float32(a[3 * i + 2]) * g, lo), hi))
 
 
 @njit(cache=True)
@@ -263,7 +286,8 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
     ``plane``/``color``/``owner`` hold entries [0, first_object_id) for the ground on entry and
     receive the frame's object surfaces. ``obj_bbox`` gets each drawn object's screen box over its
     clipped projection (x2 < x1 when not drawn); ``ped_total``/``ped_seen`` the figure's pixel
-    count (in or out of the image) and how many of them are visible.
+    count (in or out of the image) and how many of them are visible, for pedestrians whose figure
+    reaches the image (others keep the caller's values, -1 by convention).
     """
     n_obj = obj_rect.shape[0]
     npoly = start.shape[0] - 1
@@ -335,7 +359,7 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
     trans = ground_t.copy()
     gnv = ground_verts.shape[0]
     guv = np.empty((2 * gnv + 2 * ground_ids.shape[0] + 2, 2))
-    xs = np.empty(2 * max(nv, gnv) + 8)
+    xs = np.empty((max(hh, 1), MAX_SPANS_PER_ROW))
     spans = np.empty((hh * MAX_SPANS_PER_ROW, 3), np.int64)
     rgb = np.empty(3, np.uint8)
     for g in range(ground_ids.shape[0]):
@@ -368,15 +392,15 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
                 rgb[c] = np.uint8(color[lid, c])
             fill_surface(ids, albedo, depth, trans, uv, ustart[k], ustart[k + 1], lid, rgb, plane[lid],
                          True, xn, yn, ray, t_lut, lut_per_m, xs, spans)
-    shade(albedo, trans, grain, airlight, img)
+    shade(albedo, trans, grain, np.float32(airlight), img)
     # 5. pedestrians: whole-figure pixel count (union of parts) and visible pixels
     h, w = ids.shape
     for i in range(n_live):
         o = live[i]
-        ped_total[o] = 0
-        ped_seen[o] = 0
         if obj_ped[o] < 0:
             continue
+        ped_total[o] = 0
+        ped_seen[o] = 0
         ox = int(math.floor(obj_bbox[o, 0])) - 1
         oy = int(math.floor(obj_bbox[o, 1])) - 1
         bw = int(math.ceil(obj_bbox[o, 2])) - ox + 2
@@ -384,9 +408,13 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
         if bw <= 0 or bh <= 0 or bw * bh > 4_000_000:
             continue
         mask = np.zeros((bh, bw), np.uint8)
+        pxs, pspans = xs, spans
+        if bh > xs.shape[0]:  # a figure taller than the image: scratch of its own size
+            pxs = np.empty((bh, MAX_SPANS_PER_ROW))
+            pspans = np.empty((bh * MAX_SPANS_PER_ROW, 3), np.int64)
         for k in range(obj_start[o], obj_start[o + 1]):
             if enabled[k]:
-                fill_poly(mask, uv, ustart[k], ustart[k + 1], 1, ox, oy, xs, spans)
+                fill_poly(mask, uv, ustart[k], ustart[k + 1], 1, ox, oy, pxs, pspans)
         total = 0
         seen = 0
         for yy in range(bh):

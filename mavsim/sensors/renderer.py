@@ -114,7 +114,7 @@ class Renderer:
             self.lut_per_m = T_LUT_SIZE / d_max
         else:
             self.t_lut, self.lut_per_m = np.ones(2), 0.0
-        self.grain = 1.0 + rng.normal(0.0, 0.035, (self.height, self.width))
+        self.grain = (1.0 + rng.normal(0.0, 0.035, (self.height, self.width))).astype(np.float32)
         pad = 64
         sigma = cam.noise_std_dn
         if sigma > 0:
@@ -132,6 +132,7 @@ class Renderer:
         self.ground_steps = np.concatenate([
             np.array([-3.0, 0.0]), np.geomspace(1.0, 30.0, 12), np.linspace(33.0, 150.0, 14),
             np.geomspace(160.0, cam.max_range_m + 100.0, 10)])
+        self._ground_template()
         self._builder = SnapshotBuilder(world)
         self._snapshot: Snapshot | None = None
         self._ground_cache: dict[tuple[float, float, float], tuple[np.ndarray, ...]] = {}
@@ -185,7 +186,7 @@ class Renderer:
         image = np.empty((h, w, 3), np.uint8)
         n_obj = rect.shape[0]
         bbox = np.zeros((n_obj, 4))
-        total = np.zeros(n_obj, np.int64)
+        total = np.full(n_obj, -1, np.int64)
         seen = np.zeros(n_obj, np.int64)
         raster.render_frame(
             snap.verts_w, snap.poly_start, snap.poly_surface, snap.poly_obj, snap.poly_cull,
@@ -202,7 +203,7 @@ class Renderer:
             sl = (slice(oy, oy + h), slice(ox, ox + w))
             cv2.add(image, self.noise_pos[sl], dst=image)
             cv2.subtract(image, self.noise_neg[sl], dst=image)
-        return Frame(image, depth, ids, self._truth(snap, active, origin, bbox, total, seen), blur, pose)
+        return Frame(image, depth, ids, self._truth(snap, origin, bbox, total, seen), blur, pose)
 
     # ------------------------------------------------------------------ helpers
     def _ground_static(self, rot: np.ndarray, height_m: float):
@@ -219,52 +220,68 @@ class Renderer:
             albedo = np.zeros((self.height, self.width, 3), np.uint8)
             albedo[ground] = np.minimum(TERRAIN_RGB * self.daylight, 255).astype(np.uint8)
             albedo[~ground] = np.minimum(SKY_RGB * self.daylight, 255).astype(np.uint8)
-            hit = (base, albedo, depth.astype(np.float32), trans, plane)
+            hit = (base, albedo, depth.astype(np.float32), trans.astype(np.float32), plane)
             self._ground_cache[key] = hit
         return hit
 
-    def _ground(self, rot, origin, pose: CameraPose):
-        """Shoulders, carriageway, edge lines and dashed dividers in camera coordinates."""
-        road = self.world.road
-        s = pose.s_m + self.ground_steps
+    def _ground_template(self) -> None:
+        """Road-relative sample points of the ground polygons, computed once.
+
+        Strips (shoulders, carriageway, two edge lines) are sampled at ``ground_steps`` ahead of
+        the camera; dashed dividers (3 m of paint every 12 m) are anchored to the road, so their
+        arc lengths are relative to the first dash at or behind the camera.
+        """
         hw, sh = self.half_w, self.shoulder
         offsets = np.array([-(hw + sh), hw + sh, -hw, hw, -hw + 0.1, -hw + 0.25, hw - 0.25, hw - 0.1])
-        ss, ll = np.repeat(s, offsets.size), np.tile(offsets, s.size)
-        if self.lanes > 1:  # dashed dividers: 3 m of paint every 12 m, anchored to the road
+        steps = self.ground_steps
+        n = steps.size
+        ds, dl = np.repeat(steps, offsets.size), np.tile(offsets, n)
+        grid = np.arange(n * offsets.size).reshape(n, offsets.size)
+        order = [np.concatenate([grid[:, a], grid[::-1, b]]) for a, b in ((0, 1), (2, 3), (4, 5), (6, 7))]
+        sizes = [2 * n] * 4
+        ids = [ID_SHOULDER, ID_ROAD, ID_PAINT, ID_PAINT]
+        dash_s = np.zeros(0)
+        if self.lanes > 1:
             period, dash = 12.0, 3.0
-            d0 = np.arange(math.ceil((pose.s_m - 3.0) / period) * period, pose.s_m + 150.0, period)
+            k = np.arange(int(156.0 // period) + 2) * period
             div = (np.arange(1, self.lanes) - 0.5 * self.lanes) * self.lane_w
-            sa, la = np.repeat(d0, div.size), np.tile(div, d0.size)
-            ss = np.concatenate([ss, np.stack([sa, sa, sa + dash, sa + dash], axis=1).ravel()])
-            ll = np.concatenate([ll, np.stack([la - 0.08, la + 0.08, la + 0.08, la - 0.08], axis=1).ravel()])
-            n_dash = sa.size
-        else:
-            n_dash = 0
-        x, y, _ = road.to_world(ss, ll)
-        pc = (np.stack([x, y, np.zeros_like(x)], 1) - origin) @ rot.T
-        grid = pc[: s.size * offsets.size].reshape(s.size, offsets.size, 3)
-        strips = [np.concatenate([grid[:, a], grid[::-1, b]]) for a, b in ((0, 1), (2, 3), (4, 5), (6, 7))]
-        verts = np.ascontiguousarray(np.concatenate([*strips, pc[s.size * offsets.size:]]))
-        sizes = np.array([2 * s.size] * 4 + [4] * n_dash)
-        start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        ids = np.array([ID_SHOULDER, ID_ROAD, ID_PAINT, ID_PAINT] + [ID_PAINT] * n_dash, np.int64)
-        return verts, start, ids
+            sa, la = np.repeat(k, div.size), np.tile(div, k.size)
+            dash_s = np.stack([sa, sa, sa + dash, sa + dash], axis=1).ravel()
+            dash_l = np.stack([la - 0.08, la + 0.08, la + 0.08, la - 0.08], axis=1).ravel()
+            order.append(ds.size + np.arange(dash_s.size))
+            ds, dl = np.concatenate([ds, dash_s]), np.concatenate([dl, dash_l])
+            sizes += [4] * sa.size
+            ids += [ID_PAINT] * sa.size
+        self._g_rel_s = ds
+        self._g_lat = dl
+        self._g_is_dash = np.arange(ds.size) >= n * offsets.size
+        self._g_order = np.concatenate(order)
+        self._g_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._g_ids = np.array(ids, np.int64)
+        self._dash_period = 12.0
 
-    def _truth(self, snap: Snapshot, active, origin, bbox, total, seen) -> PedestrianTruth:
-        objs = np.flatnonzero((snap.obj_ped >= 0) & active & (bbox[:, 2] >= bbox[:, 0])
-                              & (bbox[:, 2] >= 0) & (bbox[:, 3] >= 0)
-                              & (bbox[:, 0] <= self.width - 1) & (bbox[:, 1] <= self.height - 1))
+    def _ground(self, rot, origin, pose: CameraPose):
+        """Shoulders, carriageway, edge lines and dashed dividers in camera coordinates."""
+        first_dash = math.floor(pose.s_m / self._dash_period) * self._dash_period
+        s = self._g_rel_s + np.where(self._g_is_dash, first_dash, pose.s_m)
+        x, y, _ = self.world.road.to_world(s, self._g_lat)
+        pts = np.stack([x - origin[0], y - origin[1], np.full_like(x, -origin[2])], 1)
+        verts = np.ascontiguousarray((pts @ rot.T)[self._g_order])
+        return verts, self._g_start, self._g_ids
+
+    def _truth(self, snap: Snapshot, origin, bbox, total, seen) -> PedestrianTruth:
+        objs = np.flatnonzero(total >= 0)  # pedestrians whose figure reaches the image
         b = bbox[objs]
         feet = snap.ped_feet_w[objs]
         centre = feet.copy()
         centre[:, 2] += 0.5 * snap.ped_height_m[objs]
-        dist = np.linalg.norm(centre - origin, axis=1)
-        boxes = np.stack([np.clip(b[:, 0], 0, self.width - 1), np.clip(b[:, 1], 0, self.height - 1),
-                          np.clip(b[:, 2], 0, self.width - 1), np.clip(b[:, 3], 0, self.height - 1)], 1)
-        tot = total[objs]
-        vis = np.where(tot > 0, seen[objs] / np.maximum(tot, 1), 0.0)
+        dist = np.sqrt(((centre - origin) ** 2).sum(axis=1))
         order = np.argsort(dist, kind="stable")
+        b, dist, objs, feet = b[order], dist[order], objs[order], feet[order]
+        tot = total[objs]
+        boxes = np.clip(b, 0.0, [self.width - 1, self.height - 1, self.width - 1, self.height - 1])
+        vis = np.minimum(seen[objs] / np.maximum(tot, 1), 1.0)
         return PedestrianTruth(
-            index=snap.obj_ped[objs][order], box_xyxy_px=boxes[order].astype(np.float32),
-            position_m=feet[order], distance_m=dist[order], visible_fraction=np.minimum(vis, 1.0)[order],
-            transmission=np.exp(-self.beta * dist[order]), height_px=(b[:, 3] - b[:, 1])[order])
+            index=snap.obj_ped[objs], box_xyxy_px=boxes.astype(np.float32), position_m=feet,
+            distance_m=dist, visible_fraction=vis, transmission=np.exp(-self.beta * dist),
+            height_px=b[:, 3] - b[:, 1])

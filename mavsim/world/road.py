@@ -6,6 +6,7 @@ A point on the road is (s, l): arc length s along the centreline in m and latera
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +55,20 @@ class Road:
         """Centreline heading at arc length s (clamped to the road)."""
         s_m = np.clip(np.asarray(s_m, dtype=float), 0.0, self.s_table_m[-1])
         return heading_integral_rad(self.spec, s_m)
+
+    def point(self, s_m: float, l_m: float) -> tuple[float, float, float]:
+        """Scalar fast path of ``to_world`` for one point: (x, y, heading)."""
+        last = self.s_table_m.size - 1
+        if not 0.0 <= s_m <= self.s_table_m[-1]:
+            x, y, h = self.to_world(np.array([s_m]), np.array([l_m]))
+            return float(x[0]), float(y[0]), float(h[0])
+        q = s_m / TABLE_STEP_M
+        i = min(int(q), last - 1)
+        w = q - i
+        x = self.x_table_m[i] + (self.x_table_m[i + 1] - self.x_table_m[i]) * w
+        y = self.y_table_m[i] + (self.y_table_m[i + 1] - self.y_table_m[i]) * w
+        h = float(heading_integral_rad(self.spec, np.array(s_m)))
+        return float(x - l_m * math.sin(h)), float(y + l_m * math.cos(h)), h
 
     def to_world(
         self, s_m: np.ndarray, l_m: np.ndarray

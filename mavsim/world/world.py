@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,7 +104,6 @@ class World:
         veh = self.vehicles
         s = float(veh.s0_m[vehicle] + veh.speed_mps[vehicle] * t_s + 0.5 * veh.length_m[vehicle])
         lat = float(veh.l_m[vehicle])
-        x, y, h = self.road.to_world(np.array([s]), np.array([lat]))
+        x, y, h = self.road.point(s, lat)
         cam = self.scene.camera
-        return CameraPose(float(x[0]), float(y[0]), cam.mount_height_m, float(h[0]),
-                          float(np.deg2rad(cam.pitch_deg)), s, lat)
+        return CameraPose(x, y, cam.mount_height_m, h, math.radians(cam.pitch_deg), s, lat)
