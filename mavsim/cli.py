@@ -30,6 +30,10 @@ from rich.table import Table
 from rich.text import Text
 
 from mavsim import __version__
+from mavsim.bench import bench_app
+from mavsim.errors import UserError
+from mavsim.render_cli import gallery_command, render_command
+from mavsim.runner import run_command
 from mavsim.scene import (
     DEFAULT_SCENE,
     Scene,
@@ -324,12 +328,13 @@ def schema_rows() -> list[FieldRow]:
 
 
 # ---------------------------------------------------------------------------------------------
-# Further commands: `run`, `bench` and `render` are registered HERE (not implemented yet).
-# Define them in their own modules, which must not import mavsim.cli, then e.g.:
-#     from mavsim.run.cli import run_command
-#     app.command("run")(run_command)
-#     app.add_typer(bench_app, name="bench")
+# Further commands, defined in their own modules (which must not import mavsim.cli).
 # ---------------------------------------------------------------------------------------------
+
+app.add_typer(bench_app, name="bench")
+app.command("render")(render_command)
+app.command("gallery")(gallery_command)
+app.command("run")(run_command)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -352,7 +357,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         app(args=None if argv is None else list(argv), prog_name="mavsim")
     except SceneError as exc:
         _fail(str(exc), EXIT_USER_ERROR)
-    except ValueError as exc:
+    except UserError as exc:
         if _debug():
             raise
         _fail(f"mavsim: error: {exc}", EXIT_USER_ERROR)

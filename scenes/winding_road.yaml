@@ -1,13 +1,14 @@
-# A winding two-lane country road in moderate fog. The first bend (left, radius 150 m)
-# starts 50 m ahead of the ego; an accident 200 m ahead of the ego lies 150 m into that bend,
-# about 1 rad (57 deg) round it, so the line of sight cuts some 18 m into the dense trees on the
-# inside of the bend: the ego cannot see the scene, a helper further round the bend can.
+# A winding two-lane country road in moderate fog. The first bend (left, radius 100 m)
+# starts 50 m ahead of the ego; an accident 220 m ahead of the ego lies 170 m into that bend,
+# about 1.7 rad (97 deg) round it: from the ego it is 37 deg off axis, outside the camera's
+# 60 deg field of view and behind the trees on the inside of the bend, so the ego cannot see
+# it; helpers 3 and 4, further round the bend, can (seed 7).
 # Units are in the field names: _m metres, _s seconds, _mps metres per second, _deg degrees.
 # Fields left out take their defaults; `mavsim scene show FILE` prints them all.
 name: winding_road
 description: >-
   Winding two-lane road in moderate fog (150 m optical range); a bend and dense roadside trees
-  hide an accident 200 m ahead from the ego; a helper ahead in the bend sees it.
+  hide an accident 220 m ahead from the ego; a helper ahead in the bend sees it.
 seed: 7                           # master seed
 
 road:
@@ -16,9 +17,9 @@ road:
   lane_width_m: 3.25              # m
   length_m: 3000.0                # m of arc length
   shoulder_width_m: 1.0           # m, narrow shoulder on each side
-  curve_radius_m: 150.0           # m, radius of every bend
+  curve_radius_m: 100.0           # m, radius of every bend
   curve_start_m: 250.0            # m of arc length: the first bend starts 50 m ahead of the ego
-  bend_length_m: 200.0            # m of arc length of each bend (about 76 deg at 150 m)
+  bend_length_m: 220.0            # m of arc length of each bend (about 126 deg at 100 m)
   curve_direction: left           # direction of the first bend
 
 traffic:
@@ -51,7 +52,7 @@ distractors:
   sign_share: 0.05                # fraction of signs; the rest are poles
 
 incidents:                        # stopped vehicles with people around them
-  - at_m: 200.0                   # m of arc length ahead of the ego's start (in the bend)
+  - at_m: 220.0                   # m of arc length ahead of the ego's start (deep in the bend)
     lane: 0                       # lane of the stopped vehicles
     vehicles: 2                   # stopped vehicles
     pedestrians: 4                # people standing around them

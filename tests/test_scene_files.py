@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from mavsim import cli
+from mavsim.errors import UserError
 from mavsim.scene import DEFAULT_SCENE, Scene, SceneError, load_scene, parse_scene
 from mavsim.scene.schema import Incident
 
@@ -338,11 +339,11 @@ def test_debug_shows_the_traceback(monkeypatch: pytest.MonkeyPatch) -> None:
         cli.main(["scene", "validate", DEFAULT_SCENE])
 
 
-def test_value_error_is_a_user_error(
+def test_user_error_is_one_line_exit_2(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     def bad_input(*_: object, **__: object) -> None:
-        raise ValueError("seed must be an integer, got 'x'")
+        raise UserError("seed must be an integer, got 'x'")
 
     monkeypatch.delenv("MAVSIM_DEBUG", raising=False)
     monkeypatch.setattr(cli, "load_scene", bad_input)

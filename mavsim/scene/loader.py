@@ -13,6 +13,7 @@ from typing import Annotated, Any, Union, get_args, get_origin
 import yaml
 from pydantic import BaseModel, ValidationError
 
+from mavsim.errors import UserError
 from mavsim.scene.schema import Scene
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: a scene is a page of YAML, never a data dump
@@ -20,7 +21,7 @@ REPO_SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
 DEFAULT_SCENE = "foggy_highway"
 
 
-class SceneError(ValueError):
+class SceneError(UserError):
     """A scene file that cannot be used; the message is one line naming file, field, value."""
 
 

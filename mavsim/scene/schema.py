@@ -9,7 +9,7 @@ Later subsystems (channel, optimizers, policies) add their own sections here.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -21,7 +21,7 @@ Fraction = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
 class _Section(BaseModel):
     """Base of every scene section: strict keys, immutable, finite numbers."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
 
 
 class Road(_Section):
@@ -100,7 +100,7 @@ class Traffic(_Section):
         20.0, le=200.0, description="PPP density rho in vehicles per km per lane. Default 20."
     )
     interval_m: tuple[float, float] = Field(
-        (-150.0, 900.0),
+        (-150.0, 900.0), strict=False,
         description="Interval [a, b] of the PPP, in m of arc length relative to the ego's "
         "start. Extended forward when fewer than cp.volunteers vehicles lie ahead of the "
         "ego. Default [-150, 900].",
@@ -172,21 +172,28 @@ class Pedestrians(_Section):
         "interval_m, used when count is null. Default null.",
     )
     interval_m: tuple[float, float] = Field(
-        (15.0, 250.0),
+        (15.0, 250.0), strict=False,
         description="Interval of arc length ahead of the ego's start where pedestrians "
         "stand, in m. Default [15, 250].",
     )
     placement: Placement = Field(default_factory=Placement)
     walking_speed_mps: tuple[float, float] = Field(
-        (0.8, 1.8), description="Walking speed range [min, max] in m/s (uniform). "
+        (0.8, 1.8), strict=False, description="Walking speed range [min, max] in m/s (uniform). "
         "Default [0.8, 1.8].",
     )
     height_m: tuple[float, float] = Field(
-        (1.5, 1.95), description="Height range [min, max] in m (uniform). Default [1.5, 1.95].",
+        (1.5, 1.95), strict=False, description="Height range [min, max] in m (uniform). Default [1.5, 1.95].",
     )
     walking_share: Fraction = Field(
         0.6, description="Fraction walking (the rest stand). Default 0.6."
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _density_replaces_count(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("density_per_km") is not None and "count" not in data:
+            data = {**data, "count": None}
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> Pedestrians:
@@ -346,6 +353,19 @@ class Scene(_Section):
                 raise ValueError(
                     f"incidents.{k}.lane ({inc.lane}) must be < road.lanes ({self.road.lanes})"
                 )
+        length = self.road.length_m
+        if self.ego.start_m >= length:
+            raise ValueError(f"ego.start_m ({self.ego.start_m}) must be < road.length_m ({length})")
+        for k, inc in enumerate(self.incidents):
+            if self.ego.start_m + inc.at_m >= length:
+                raise ValueError(
+                    f"incidents.{k}.at_m ({inc.at_m}) puts the incident beyond the road end "
+                    f"(ego.start_m + at_m must be < road.length_m = {length})"
+                )
+        if self.road.curve_start_m >= length:
+            raise ValueError(
+                f"road.curve_start_m ({self.road.curve_start_m}) must be < road.length_m ({length})"
+            )
         if self.ego.type not in self.traffic.types:
             raise ValueError(f"ego.type {self.ego.type!r} must be one of traffic.types")
         return self

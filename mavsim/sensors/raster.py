@@ -280,14 +280,15 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
                  obj_ped, rot, origin, cam_s, cam_l, ground_verts, ground_start, ground_ids,
                  plane, color, owner, first_object_id, base_ids, base_albedo, xn, yn, ray,
                  ground_depth, ground_t, t_lut, lut_per_m, f, cx, cy, airlight, grain, daylight,
-                 ids, depth, img, obj_bbox, ped_total, ped_seen):
+                 ids, depth, img, obj_bbox, obj_live, ped_total, ped_seen):
     """Rasterise one camera frame from a world snapshot; returns the number of surface ids used.
 
     ``plane``/``color``/``owner`` hold entries [0, first_object_id) for the ground on entry and
     receive the frame's object surfaces. ``obj_bbox`` gets each drawn object's screen box over its
     clipped projection (x2 < x1 when not drawn); ``ped_total``/``ped_seen`` the figure's pixel
     count (in or out of the image) and how many of them are visible, for pedestrians whose figure
-    reaches the image (others keep the caller's values, -1 by convention).
+    reaches the image (others keep the caller's values, -1 by convention); ``obj_live`` marks
+    the objects whose screen box reaches the image.
     """
     n_obj = obj_rect.shape[0]
     npoly = start.shape[0] - 1
@@ -343,6 +344,7 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
         if x2 >= x1 and x2 >= 0 and y2 >= 0 and x1 <= ww - 1 and y1 <= hh - 1:
             live[n_live] = o
             n_live += 1
+            obj_live[o] = True
     live = live[:n_live]
     rects = np.empty((n_live, 4))
     boxes = np.empty((n_live, 4))

@@ -26,7 +26,7 @@ import numpy as np
 
 from mavsim.sensors import raster
 from mavsim.sensors.camera import blur_length_px, rotation_world_to_camera
-from mavsim.sensors.raster import NEAR_M, SKY_DEPTH_M
+from mavsim.sensors.raster import SKY_DEPTH_M
 from mavsim.sensors.snapshot import Snapshot, SnapshotBuilder
 from mavsim.world.world import CameraPose, World
 
@@ -81,6 +81,7 @@ class Frame:
     pedestrians: PedestrianTruth
     blur_px: float
     pose: CameraPose
+    vehicles_in_view: np.ndarray  # indices of vehicles whose box reaches the image
 
 
 class Renderer:
@@ -132,10 +133,13 @@ class Renderer:
         self.ground_steps = np.concatenate([
             np.array([-3.0, 0.0]), np.geomspace(1.0, 30.0, 12), np.linspace(33.0, 150.0, 14),
             np.geomspace(160.0, cam.max_range_m + 100.0, 10)])
+        self._ground_cache: dict[tuple[float, float, float], tuple[np.ndarray, ...]] = {}
+        sky = self._ground_static(rotation_world_to_camera(0.0, math.radians(cam.pitch_deg)),
+                                  cam.mount_height_m)[0] == ID_SKY
+        self.grain[sky] = 1.0  # the sky has no surface grain
         self._ground_template()
         self._builder = SnapshotBuilder(world)
         self._snapshot: Snapshot | None = None
-        self._ground_cache: dict[tuple[float, float, float], tuple[np.ndarray, ...]] = {}
 
     # ------------------------------------------------------------------ public API
     def blur_px(self, speed_mps: float) -> float:
@@ -188,12 +192,13 @@ class Renderer:
         bbox = np.zeros((n_obj, 4))
         total = np.full(n_obj, -1, np.int64)
         seen = np.zeros(n_obj, np.int64)
+        live = np.zeros(n_obj, np.bool_)
         raster.render_frame(
             snap.verts_w, snap.poly_start, snap.poly_surface, snap.poly_obj, snap.poly_cull,
             snap.surf_color, rect, active, snap.obj_ped, rot, origin, pose.s_m, pose.l_m,
             g_verts, g_start, g_ids, plane, color, owner, FIRST_OBJECT_ID, base_ids, base_albedo, self.xn,
             self.yn, self.ray, ground_depth, ground_t, self.t_lut, self.lut_per_m, self.f, self.cx,
-            self.cy, self.airlight, self.grain, self.daylight, ids, depth, image, bbox, total, seen)
+            self.cy, self.airlight, self.grain, self.daylight, ids, depth, image, bbox, live, total, seen)
         blur = self.blur_px(speed_mps)
         k = int(round(blur))
         if k > 1:
@@ -203,7 +208,8 @@ class Renderer:
             sl = (slice(oy, oy + h), slice(ox, ox + w))
             cv2.add(image, self.noise_pos[sl], dst=image)
             cv2.subtract(image, self.noise_neg[sl], dst=image)
-        return Frame(image, depth, ids, self._truth(snap, origin, bbox, total, seen), blur, pose)
+        in_view = snap.obj_vehicle[live & (snap.obj_vehicle >= 0)]
+        return Frame(image, depth, ids, self._truth(snap, origin, bbox, total, seen), blur, pose, in_view)
 
     # ------------------------------------------------------------------ helpers
     def _ground_static(self, rot: np.ndarray, height_m: float):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mavsim.errors import UserError
 from mavsim.scene.schema import Scene
 from mavsim.world.entities import PLACEMENTS, VEHICLE_KINDS, Pedestrians, Roadside, Vehicles
 from mavsim.world.road import Road
@@ -72,7 +73,10 @@ def populate_vehicles(
     while sum(int(np.sum(s > ego.start_m)) for s in per_lane) < cp.volunteers:
         steps += 1
         if steps > MAX_EXTEND_STEPS:
-            raise ValueError("could not place cp.volunteers vehicles ahead of the ego")
+            raise UserError(
+                "could not place cp.volunteers vehicles ahead of the ego; raise "
+                "traffic.density_per_km_per_lane or lower cp.volunteers"
+            )
         for k in range(lanes):
             last = per_lane[k].max() if per_lane[k].size else ego.start_m + b
             start = max(last, ego.start_m + b)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavsim.errors import UserError
 from mavsim.scene.schema import Scene
 from mavsim.seeding import seed_streams
 from mavsim.world.entities import Pedestrians, Roadside, Vehicles
@@ -51,6 +52,20 @@ class World:
         peds = populate_pedestrians(scene, road, np.random.default_rng(streams["pedestrians"]))
         roadside = populate_roadside(scene, road, np.random.default_rng(streams["distractors"]))
         return cls(scene, road, vehicles, volunteers, peds, roadside)
+
+    # ---- agents -------------------------------------------------------------------------
+    def agent_names(self) -> list[str]:
+        """PettingZoo-style agent names: ``ego`` then ``vehicle_1`` .. ``vehicle_N``."""
+        return ["ego", *(f"vehicle_{k + 1}" for k in range(len(self.volunteers)))]
+
+    def agent_vehicle(self, name: str) -> int:
+        """Vehicle index of an agent name (``ego``, ``vehicle_K``) or of a plain index string."""
+        if name == "ego":
+            return EGO_INDEX
+        n = len(self.volunteers)
+        if name.startswith("vehicle_") and name[8:].isdigit() and 1 <= int(name[8:]) <= n:
+            return int(self.volunteers[int(name[8:]) - 1])
+        raise UserError(f"unknown agent {name!r}; allowed: ego, vehicle_1 .. vehicle_{n}")
 
     # ---- time ---------------------------------------------------------------------------
     def cp_times_s(self) -> np.ndarray:

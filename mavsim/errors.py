@@ -1,0 +1,5 @@
+"""Errors a user can fix: the CLI prints them as one line and exits with code 2."""
+
+
+class UserError(ValueError):
+    """Bad input from the user (a scene, an option, a file); the message says what and why."""
