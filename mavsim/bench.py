@@ -19,8 +19,9 @@ from mavsim.seeding import rng_for
 from mavsim.sensors import Renderer
 from mavsim.world import World
 
-bench_app = typer.Typer(help="Benchmarks: frames/s and friends, one core unless stated.",
-                        no_args_is_help=True)
+bench_app = typer.Typer(
+    help="Benchmarks: frames/s and friends, one core unless stated.", no_args_is_help=True
+)
 
 # The render benchmark's scene: the default scene with traffic and pedestrians set so that a
 # camera has about 20 vehicles and 10 pedestrians in view (the measured means are reported).
@@ -31,8 +32,9 @@ RENDER_BENCH_OVERRIDES: dict[str, Any] = {
 }
 
 
-def run_render_benchmark(scene_name: str = DEFAULT_SCENE, steps: int = 40,
-                         overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+def run_render_benchmark(
+    scene_name: str = DEFAULT_SCENE, steps: int = 40, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Render every agent's camera (ego + N volunteers) at ``steps`` time steps on one core.
 
     Returns:
@@ -79,8 +81,12 @@ def run_render_benchmark(scene_name: str = DEFAULT_SCENE, steps: int = 40,
 @bench_app.command("render")
 def bench_render(
     scene: Annotated[str, typer.Option(help="Scene name or file.")] = DEFAULT_SCENE,
-    steps: Annotated[int, typer.Option(min=1, max=100_000, help="Time steps; each renders every agent.")] = 40,
-    set_: Annotated[list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")] = None,
+    steps: Annotated[
+        int, typer.Option(min=1, max=100_000, help="Time steps; each renders every agent.")
+    ] = 40,
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Camera frames/s at the scene's resolution with fog, blur and noise on, one core."""
@@ -89,8 +95,11 @@ def bench_render(
         print(json.dumps(result))
         return
     con = Console()
-    con.print(f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] on one core "
-              f"({result['frames']} frames, {result['resolution_px'][0]}x{result['resolution_px'][1]} px, "
-              f"fog {result['fog_mor_m']} m, blur {result['blur_px_mean']} px, "
-              f"noise {result['noise_std_dn']} DN; {result['vehicles_in_view_mean']} vehicles and "
-              f"{result['pedestrians_in_view_mean']} pedestrians in view on average)")
+    con.print(
+        f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] on one core "
+        f"({result['frames']} frames, "
+        f"{result['resolution_px'][0]}x{result['resolution_px'][1]} px, "
+        f"fog {result['fog_mor_m']} m, blur {result['blur_px_mean']} px, "
+        f"noise {result['noise_std_dn']} DN; {result['vehicles_in_view_mean']} vehicles and "
+        f"{result['pedestrians_in_view_mean']} pedestrians in view on average)"
+    )

@@ -55,9 +55,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-scene_app = typer.Typer(
-    help="Validate, inspect and list scene files.", no_args_is_help=True
-)
+scene_app = typer.Typer(help="Validate, inspect and list scene files.", no_args_is_help=True)
 app.add_typer(scene_app, name="scene")
 
 
@@ -301,7 +299,10 @@ def _field_rows(model: type[BaseModel], prefix: str) -> Iterator[FieldRow]:
         if _is_section(inner):
             continue  # a sub-section: printed as its own table
         yield FieldRow(
-            path, type_name(field.annotation), _default(field), _allowed(field),
+            path,
+            type_name(field.annotation),
+            _default(field),
+            _allowed(field),
             field.description or "",
         )
         if origin is list and _is_section(get_args(inner)[0]):

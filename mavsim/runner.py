@@ -28,7 +28,9 @@ from mavsim.world import World
 VISIBLE_MIN = 0.3  # seen: visible fraction >= 0.3 and within the optical range (t >= threshold)
 
 
-def run_episode(scene: Scene, progress: Progress | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def run_episode(
+    scene: Scene, progress: Progress | None = None
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Render all agents at every step t = 0, dt, ..., T; returns the summary and t = 0 views."""
     world = World.from_scene(scene)
     renderer = Renderer(world, rng_for(scene.seed, "render"))
@@ -58,18 +60,20 @@ def run_episode(scene: Scene, progress: Progress | None = None) -> tuple[dict[st
     veh = world.vehicles
     agents = []
     for name, v in zip(names, vehicles, strict=True):
-        agents.append({
-            "agent": name,
-            "vehicle": v,
-            "lane": int(veh.lane[v]),
-            "ahead_of_ego_m": round(float(veh.s0_m[v] - veh.s0_m[0]), 1),
-            "speed_mps": round(float(veh.speed_mps[v]), 2),
-            "blur_px": round(renderer.blur_px(float(veh.speed_mps[v])), 2),
-            "visual_range_m_mean": round(float(vr[:, v].mean()), 1),
-            "effective_visual_range_m_mean": round(float(evr[:, v].mean()), 1),
-            "pedestrians_seen_per_frame_mean": round(float(np.mean(in_view[name])), 2),
-            "pedestrians_seen_total": len(seen[name]),
-        })
+        agents.append(
+            {
+                "agent": name,
+                "vehicle": v,
+                "lane": int(veh.lane[v]),
+                "ahead_of_ego_m": round(float(veh.s0_m[v] - veh.s0_m[0]), 1),
+                "speed_mps": round(float(veh.speed_mps[v]), 2),
+                "blur_px": round(renderer.blur_px(float(veh.speed_mps[v])), 2),
+                "visual_range_m_mean": round(float(vr[:, v].mean()), 1),
+                "effective_visual_range_m_mean": round(float(evr[:, v].mean()), 1),
+                "pedestrians_seen_per_frame_mean": round(float(np.mean(in_view[name])), 2),
+                "pedestrians_seen_total": len(seen[name]),
+            }
+        )
     union = set().union(*seen.values())
     summary = {
         "scene": scene.name,
@@ -93,41 +97,63 @@ def contact_sheet(views: dict[str, np.ndarray], cols: int = 4) -> np.ndarray:
     tiles = [captioned(img, name) for name, img in views.items()]
     while len(tiles) % cols:
         tiles.append(np.zeros_like(tiles[0]))
-    rows = [np.concatenate(tiles[i:i + cols], axis=1) for i in range(0, len(tiles), cols)]
+    rows = [np.concatenate(tiles[i : i + cols], axis=1) for i in range(0, len(tiles), cols)]
     return np.concatenate(rows, axis=0)
 
 
 def run_command(
     scene: Annotated[str, typer.Argument(help="Scene name or file.")] = DEFAULT_SCENE,
-    out: Annotated[Path | None, typer.Option(help="Output folder (default recordings/SCENE_seedN).")] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output folder (default recordings/SCENE_seedN).")
+    ] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="Override the scene's seed.")] = None,
-    set_: Annotated[list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")] = None,
+    set_: Annotated[
+        list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
 ) -> None:
-    """Run one CP interval of a scene: every agent's camera, ground truth, summary JSON, views PNG."""
+    """Run one CP interval: every agent's camera, ground truth, summary JSON and views PNG."""
     overrides = parse_overrides(set_ or [])
     if seed is not None:
         overrides["seed"] = seed
     sc = load_scene(scene, overrides)
     folder = out or Path("recordings") / f"{sc.name}_seed{sc.seed}"
     con = Console(stderr=True, quiet=quiet)
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeRemainingColumn(), console=con, transient=True) as progress:
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=con,
+        transient=True,
+    ) as progress:
         summary, views = run_episode(sc, progress)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_png(folder / "views.png", contact_sheet(views))
     if not quiet:
-        table = Table(title=f"{sc.name} (seed {sc.seed}, fog {sc.weather.fog_mor_m} m): "
-                      f"{summary['frames']} frames in {summary['render_s']} s")
+        table = Table(
+            title=f"{sc.name} (seed {sc.seed}, fog {sc.weather.fog_mor_m} m): "
+            f"{summary['frames']} frames in {summary['render_s']} s"
+        )
         for col in ("agent", "lane", "ahead m", "v m/s", "blur px", "R m", "R_eff m", "peds"):
             table.add_column(col, justify="right")
         for a in summary["agents"]:
-            table.add_row(a["agent"], str(a["lane"]), f"{a['ahead_of_ego_m']:.0f}", f"{a['speed_mps']:.1f}",
-                          f"{a['blur_px']:.1f}", f"{a['visual_range_m_mean']:.0f}",
-                          f"{a['effective_visual_range_m_mean']:.0f}", str(a["pedestrians_seen_total"]))
+            table.add_row(
+                a["agent"],
+                str(a["lane"]),
+                f"{a['ahead_of_ego_m']:.0f}",
+                f"{a['speed_mps']:.1f}",
+                f"{a['blur_px']:.1f}",
+                f"{a['visual_range_m_mean']:.0f}",
+                f"{a['effective_visual_range_m_mean']:.0f}",
+                str(a["pedestrians_seen_total"]),
+            )
         Console().print(table)
-        Console().print(f"pedestrians seen (visible fraction >= {VISIBLE_MIN}, within the optical range): ego alone "
-                        f"{summary['pedestrians_seen_by_ego']}, ego + volunteers "
-                        f"{summary['pedestrians_seen_by_any_agent']} of {summary['pedestrians']}")
+        Console().print(
+            f"pedestrians seen (visible fraction >= {VISIBLE_MIN}, within the optical range): "
+            "ego alone "
+            f"{summary['pedestrians_seen_by_ego']}, ego + volunteers "
+            f"{summary['pedestrians_seen_by_any_agent']} of {summary['pedestrians']}"
+        )
     typer.echo(f"wrote {folder / 'summary.json'} and {folder / 'views.png'}")

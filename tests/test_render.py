@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from mavsim.scene import parse_scene
-from mavsim.sensors.camera import blur_length_px
+from mavsim.sensors.camera import blur_length_px, rotation_world_to_camera
 from mavsim.sensors.raster import SKY_DEPTH_M
 from mavsim.sensors.renderer import (
     FIRST_OBJECT_ID,
@@ -30,8 +30,16 @@ from mavsim.world.entities import Pedestrians, Roadside, Vehicles
 from mavsim.world.world import World
 
 EGO_S0_M = 100.0  # ego centre at t = 0
-EGO = {"s": EGO_S0_M, "l": 0.0, "v": 0.0, "kind": 0, "L": 4.5, "W": 1.8, "H": 1.5,
-       "rgb": (200, 200, 210)}
+EGO = {
+    "s": EGO_S0_M,
+    "l": 0.0,
+    "v": 0.0,
+    "kind": 0,
+    "L": 4.5,
+    "W": 1.8,
+    "H": 1.5,
+    "rgb": (200, 200, 210),
+}
 CAM_S_M = EGO_S0_M + 0.5 * EGO["L"]  # the camera sits on the ego's front bumper
 TRUCK = {"kind": 2, "L": 12.0, "W": 2.5, "H": 3.6, "rgb": (200, 40, 30)}
 SKIN, SHIRT, TROUSERS = (230, 190, 160), (0, 200, 0), (20, 20, 160)
@@ -53,37 +61,60 @@ def build_world(
     optionally v, kind, L, W, H, rgb (defaults: a stationary car). ``peds``: dicts with s, l
     (feet) and optionally h (height), skin, shirt, trousers. Standing, no gait.
     """
-    scene = parse_scene({
-        "weather": {"fog_mor_m": fog_mor_m, **(weather or {})},
-        "camera": {"noise_std_dn": 0.0, "exposure_s": 0.0, **(camera or {})},
-        "road": road or {},
-        "pedestrians": {"count": 0},
-        "distractors": {"density_per_km": 0.0},
-        "cp": {"volunteers": 1, "select": 1},
-    })
+    scene = parse_scene(
+        {
+            "weather": {"fog_mor_m": fog_mor_m, **(weather or {})},
+            "camera": {"noise_std_dn": 0.0, "exposure_s": 0.0, **(camera or {})},
+            "road": road or {},
+            "pedestrians": {"count": 0},
+            "distractors": {"density_per_km": 0.0},
+            "cp": {"volunteers": 1, "select": 1},
+        }
+    )
     world = World.from_scene(scene)
     rows = [{**EGO, **(ego or {})}] + [{**EGO, "rgb": (90, 90, 90), **v} for v in vehicles]
     n = len(rows)
     col = lambda key, dtype=float: np.array([r[key] for r in rows], dtype)  # noqa: E731
     veh = Vehicles(
-        s0_m=col("s"), lane=np.ones(n, int), l_m=col("l"), speed_mps=col("v"),
-        kind=col("kind", int), length_m=col("L"), width_m=col("W"), height_m=col("H"),
-        color_rgb=col("rgb", np.uint8).reshape(n, 3), stopped=np.zeros(n, bool),
+        s0_m=col("s"),
+        lane=np.ones(n, int),
+        l_m=col("l"),
+        speed_mps=col("v"),
+        kind=col("kind", int),
+        length_m=col("L"),
+        width_m=col("W"),
+        height_m=col("H"),
+        color_rgb=col("rgb", np.uint8).reshape(n, 3),
+        stopped=np.zeros(n, bool),
     )
     m = len(peds)
     pcol = lambda key, default: np.array(  # noqa: E731
-        [p.get(key, default) for p in peds], np.uint8 if key != "h" else float)
+        [p.get(key, default) for p in peds], np.uint8 if key != "h" else float
+    )
     pedestrians = Pedestrians(
-        s0_m=np.array([p["s"] for p in peds], float), l0_m=np.array([p["l"] for p in peds], float),
-        vs_mps=np.zeros(m), vl_mps=np.zeros(m), height_m=pcol("h", 1.8), walking=np.zeros(m, bool),
-        phase_rad=np.zeros(m), placement=np.zeros(m, int),
-        skin_rgb=pcol("skin", SKIN).reshape(m, 3), shirt_rgb=pcol("shirt", SHIRT).reshape(m, 3),
+        s0_m=np.array([p["s"] for p in peds], float),
+        l0_m=np.array([p["l"] for p in peds], float),
+        vs_mps=np.zeros(m),
+        vl_mps=np.zeros(m),
+        height_m=pcol("h", 1.8),
+        walking=np.zeros(m, bool),
+        phase_rad=np.zeros(m),
+        placement=np.zeros(m, int),
+        skin_rgb=pcol("skin", SKIN).reshape(m, 3),
+        shirt_rgb=pcol("shirt", SHIRT).reshape(m, 3),
         trousers_rgb=pcol("trousers", TROUSERS).reshape(m, 3),
     )
-    roadside = Roadside(np.zeros(0), np.zeros(0), np.zeros(0, int), np.zeros(0), np.zeros(0),
-                        np.zeros((0, 3), np.uint8))
-    return dataclasses.replace(world, vehicles=veh, pedestrians=pedestrians, roadside=roadside,
-                               volunteers=np.zeros(0, int))
+    roadside = Roadside(
+        np.zeros(0),
+        np.zeros(0),
+        np.zeros(0, int),
+        np.zeros(0),
+        np.zeros(0),
+        np.zeros((0, 3), np.uint8),
+    )
+    return dataclasses.replace(
+        world, vehicles=veh, pedestrians=pedestrians, roadside=roadside, volunteers=np.zeros(0, int)
+    )
 
 
 def render(world: World, seed: int = 0, t_s: float = 0.0) -> Frame:
@@ -123,8 +154,9 @@ def check_pedestrian_unoccluded(vehicles: Sequence[dict], ped: dict) -> Frame:
     # every surface id seen at its pixels is one of its own surfaces: pedestrian colours only,
     # and such a surface covers nothing outside the pedestrian's box
     x1, y1, x2, y2 = truth.box_xyxy_px[k]
-    palette = np.array([ped.get("skin", SKIN), ped.get("shirt", SHIRT),
-                        ped.get("trousers", TROUSERS)], float)
+    palette = np.array(
+        [ped.get("skin", SKIN), ped.get("shirt", SHIRT), ped.get("trousers", TROUSERS)], float
+    )
     for sid in np.unique(both.surface_ids[mask]):
         assert sid >= FIRST_OBJECT_ID
         ys, xs = np.nonzero(both.surface_ids == sid)
@@ -185,7 +217,7 @@ def test_pedestrian_in_the_open_is_fully_visible():
 
 
 # ---------------------------------------------------------------------------------- fog
-TRUCK_FOG_RGB = (50, 100, 200)  # rear face J = 0.8 * this = (40, 80, 160), exact in uint8
+TRUCK_FOG_RGB = (25, 75, 125)  # rear face J = 0.8 * this = (20, 60, 100), exact in uint8
 
 
 def truck_rear_pixels(d_m: float, fog_mor_m: float | None):
@@ -214,13 +246,39 @@ def test_fog_contrast_follows_koschmieder(d_m):
     t = np.exp(-beta * depth)
     pix = frame.image[mask].astype(float)
     ratio = (pix.mean(axis=0) - a) / (j - a)
-    assert np.allclose(ratio, t.mean(), rtol=0.02, atol=0.003), (ratio, t.mean())
+    # tolerance: 1 % plus the rounding to integers, which barely averages out over a face of
+    # near-constant value (up to 0.5 DN of bias in the mean)
+    tol = 0.01 * t.mean() + 0.5 / np.abs(j - a)
+    assert np.all(np.abs(ratio - t.mean()) <= tol), (ratio, t.mean())
+    assert np.all(np.abs(ratio - math.exp(-beta * d_m)) <= tol + 0.01 * math.exp(-beta * d_m))
     # per pixel, with the renderer's own surface grain: exact up to rounding
     grain = renderer.grain[mask].astype(float)
     pred = a + (j[None, :] * grain[:, None] - a) * t[:, None]
     assert np.abs(pix - pred).max() <= 1.0
     # the sky is pure airlight in fog
     assert np.all(frame.image[frame.surface_ids == ID_SKY] == round(a))
+
+
+def test_surface_grain_on_objects_not_on_sky():
+    """Objects carry the fixed surface grain wherever they are in the image (also above the
+    horizon, where the bare frame shows sky); the sky itself is flat."""
+    frame = render(build_world(vehicles=[truck_at(6.0, 0.0, rgb=TRUCK_FOG_RGB)]))
+    mask = object_mask(frame)
+    assert np.unique(frame.surface_ids[mask]).size == 1  # the rear face only
+    rel = frame.image[..., 2].astype(float) / (0.8 * TRUCK_FOG_RGB[2])
+    horizon = math.ceil(
+        0.5 * (frame.image.shape[0] - 1)
+        - parse_scene({}).camera.focal_px * math.tan(math.radians(2.0))
+    )
+    above, below = mask.copy(), mask.copy()
+    above[horizon:] = False
+    below[:horizon] = False
+    assert above.sum() > 1000 and below.sum() > 1000
+    # grain is N(1, 0.035): the same spread on both sides of the horizon row
+    assert rel[above].std() == pytest.approx(0.035, rel=0.15)
+    assert rel[below].std() == pytest.approx(0.035, rel=0.15)
+    sky = frame.image[frame.surface_ids == ID_SKY]
+    assert sky.size > 0 and np.all(sky == sky[0])
 
 
 @pytest.mark.parametrize("d_m", [10.0, 60.0])
@@ -238,7 +296,8 @@ def test_pedestrian_transmission_truth():
     world = build_world(peds=[{"s": CAM_S_M + 25.0, "l": -LANE_W}], fog_mor_m=mor)
     truth = render(world).pedestrians
     assert truth.transmission[0] == pytest.approx(
-        math.exp(math.log(0.05) / mor * truth.distance_m[0]), rel=1e-9)
+        math.exp(math.log(0.05) / mor * truth.distance_m[0]), rel=1e-9
+    )
     assert truth.distance_m[0] == pytest.approx(math.hypot(25.0, LANE_W, 0.9 - 1.4), rel=1e-6)
 
 
@@ -249,8 +308,9 @@ def test_blur_length_formula():
     paper = v * 0.005 * 3.6e-3 / (10.0 * 13e-6)  # v e r / (z u) = 3.4615 px
     assert float(blur_length_px(cam, v)) == pytest.approx(paper, rel=1e-12)
     assert paper == pytest.approx(3.4615384615, rel=1e-9)
-    assert np.allclose(blur_length_px(cam, np.array([0.0, 10.0, 20.0])),
-                       [0.0, 0.4 * paper, 0.8 * paper])
+    assert np.allclose(
+        blur_length_px(cam, np.array([0.0, 10.0, 20.0])), [0.0, 0.4 * paper, 0.8 * paper]
+    )
     # phi = 30 deg, Q = 50 px, by hand: num = 0.125 (3.6e-3 cos 30 - 13e-6 * 50 * 0.5)
     # = 3.490864e-4, den = 0.125 * 13e-6 * 0.5 + 10 * 13e-6 = 1.308125e-4 -> L = 2.668601 px
     cam2 = parse_scene({"camera": {"blur_angle_deg": 30.0, "blur_start_px": 50.0}}).camera
@@ -275,8 +335,7 @@ def test_motion_blur_edge_width(target_px):
     exposure = target_px / float(blur_length_px(cam, speed)) * cam.exposure_s
     # black truck in light fog against the sky: the sky is exactly the airlight and the truck
     # exactly A (1 - t), so both plateaus are flat (no surface grain on black or on sky)
-    kw = {"vehicles": [truck_at(8.0, 0.0, rgb=(0, 0, 0))], "fog_mor_m": 200.0,
-          "ego": {"v": speed}}
+    kw = {"vehicles": [truck_at(8.0, 0.0, rgb=(0, 0, 0))], "fog_mor_m": 200.0, "ego": {"v": speed}}
     sharp = render(build_world(camera={"pitch_deg": 0.0}, **kw))
     frame = render(build_world(camera={"pitch_deg": 0.0, "exposure_s": exposure}, **kw))
     length = float(blur_length_px(frame_cam(exposure), speed))
@@ -288,14 +347,16 @@ def test_motion_blur_edge_width(target_px):
     assert edges.size == 2  # left and right side of the rear face
     widths = []
     for e in edges:
-        seg = frame.image[y, e - 15: e + 16, 1].astype(float)
-        ref = sharp.image[y, e - 15: e + 16, 1].astype(float)
+        seg = frame.image[y, e - 15 : e + 16, 1].astype(float)
+        ref = sharp.image[y, e - 15 : e + 16, 1].astype(float)
         lo, hi = ref.min(), ref.max()
         assert hi - lo > 100  # a high-contrast edge
         assert np.ptp(ref[:10]) <= 1 and np.ptp(ref[-10:]) <= 1  # flat plateaus
         assert edge_ramp_width(ref, lo, hi) == 1
         widths.append(edge_ramp_width(seg, lo, hi))
     assert all(abs(w - length) <= 1.0 for w in widths), (widths, length)
+    # exactly: the renderer's box filter is round(L) px wide
+    assert widths == [round(length)] * 2, (widths, length)
     # the blur is horizontal: the truck's top edge stays sharp in a column
     col = frame.image[:, int(sharp.image.shape[1] // 2), 1].astype(float)
     top = col[20:60]
@@ -317,8 +378,9 @@ def assert_same_frame(a: Frame, b: Frame) -> None:
     assert a.depth_m.tobytes() == b.depth_m.tobytes()
     assert a.surface_ids.tobytes() == b.surface_ids.tobytes()
     for f in dataclasses.fields(a.pedestrians):
-        np.testing.assert_array_equal(getattr(a.pedestrians, f.name),
-                                      getattr(b.pedestrians, f.name))
+        np.testing.assert_array_equal(
+            getattr(a.pedestrians, f.name), getattr(b.pedestrians, f.name)
+        )
     np.testing.assert_array_equal(a.vehicles_in_view, b.vehicles_in_view)
 
 
@@ -422,8 +484,9 @@ def test_pedestrian_one_metre_ahead():
 
 
 def test_pedestrian_behind_the_camera_is_not_truth():
-    frame = render(build_world(peds=[{"s": CAM_S_M - 3.0, "l": 0.0},
-                                     {"s": CAM_S_M + 0.2, "l": 0.0}]))
+    frame = render(
+        build_world(peds=[{"s": CAM_S_M - 3.0, "l": 0.0}, {"s": CAM_S_M + 0.2, "l": 0.0}])
+    )
     assert len(frame.pedestrians) == 0
     assert not object_mask(frame).any()
 
@@ -431,8 +494,13 @@ def test_pedestrian_behind_the_camera_is_not_truth():
 @pytest.mark.parametrize("direction", ["left", "right"])
 @pytest.mark.parametrize("kind", ["curved", "winding"])
 def test_curved_and_winding_roads(kind, direction):
-    road = {"kind": kind, "curve_radius_m": 150.0, "curve_start_m": 150.0,
-            "bend_length_m": 200.0, "curve_direction": direction}
+    road = {
+        "kind": kind,
+        "curve_radius_m": 150.0,
+        "curve_start_m": 150.0,
+        "bend_length_m": 200.0,
+        "curve_direction": direction,
+    }
     frame = render(build_world(road=road, ego={"s": 200.0}))  # camera 52 m into the bend
     ids = frame.surface_ids
     bottom = ids[-20:]
@@ -460,8 +528,9 @@ def test_empty_world_renders():
 
 
 # ---------------------------------------------------------------------------------- truth boxes
-@pytest.mark.parametrize(("ahead_m", "l_m", "h_m"),
-                         [(8.0, -LANE_W, 1.6), (15.0, 2.0, 1.8), (30.0, -5.5, 1.95)])
+@pytest.mark.parametrize(
+    ("ahead_m", "l_m", "h_m"), [(8.0, -2.0, 1.6), (15.0, 2.0, 1.8), (30.0, -5.5, 1.95)]
+)
 def test_pedestrian_box_contains_its_pixels(ahead_m, l_m, h_m):
     cam = parse_scene({}).camera
     frame = render(build_world(peds=[{"s": CAM_S_M + ahead_m, "l": l_m, "h": h_m}]))
@@ -470,17 +539,31 @@ def test_pedestrian_box_contains_its_pixels(ahead_m, l_m, h_m):
     ys, xs = np.nonzero(object_mask(frame))
     x1, y1, x2, y2 = truth.box_xyxy_px[0]
     assert x1 <= xs.min() and xs.max() <= x2 and y1 <= ys.min() and ys.max() <= y2
-    assert xs.min() - x1 < 1.0 and x2 - xs.max() < 1.0  # and tight
-    assert ys.min() - y1 < 1.0 and y2 - ys.max() < 1.0
+    # and tight: a vertex may poke up to a pixel (plus a sliver between pixel rows) past the
+    # last covered pixel centre
+    assert xs.min() - x1 < 2.0 and x2 - xs.max() < 2.0
+    assert ys.min() - y1 < 2.0 and y2 - ys.max() < 2.0
     expect = cam.focal_px * h_m / truth.distance_m[0]
     assert truth.height_px[0] == pytest.approx(expect, rel=0.10)
     assert y2 - y1 == pytest.approx(expect, rel=0.10)
     assert truth.position_m[0, 2] == 0.0
+    # exactly: the pinhole projection of the feet and the top of the head (at height h)
+    pose = frame.pose
+    rot = rotation_world_to_camera(pose.yaw_rad, pose.pitch_rad)
+    origin = np.array([pose.x_m, pose.y_m, pose.z_m])
+    feet = truth.position_m[0]
+    ends = (np.stack([feet, feet + np.array([0.0, 0.0, h_m])]) - origin) @ rot.T
+    v = cam.focal_px * ends[:, 1] / ends[:, 2]
+    assert truth.height_px[0] == pytest.approx(v[0] - v[1], rel=0.01)
 
 
 def test_truth_sorted_by_distance_and_clipped():
-    peds = [{"s": CAM_S_M + 30.0, "l": -5.5}, {"s": CAM_S_M + 8.0, "l": -LANE_W},
-            {"s": CAM_S_M + 15.0, "l": 2.0}, {"s": CAM_S_M + 3.0, "l": 2.0}]
+    peds = [
+        {"s": CAM_S_M + 30.0, "l": -5.5},
+        {"s": CAM_S_M + 8.0, "l": -LANE_W},
+        {"s": CAM_S_M + 15.0, "l": 2.0},
+        {"s": CAM_S_M + 3.0, "l": 1.5},
+    ]
     frame = render(build_world(peds=peds))
     truth = frame.pedestrians
     np.testing.assert_array_equal(truth.index, [3, 1, 2, 0])

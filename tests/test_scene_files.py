@@ -102,7 +102,11 @@ def run_cli(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedP
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     return subprocess.run(
         [sys.executable, "-m", "mavsim.cli", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd or REPO, env=env, timeout=TIMEOUT_S,
+        capture_output=True,
+        text=True,
+        cwd=cwd or REPO,
+        env=env,
+        timeout=TIMEOUT_S,
         check=False,
     )
 
@@ -308,8 +312,13 @@ def test_usage_errors_keep_exit_code_2(tmp_path: Path) -> None:
 def test_python_dash_m_mavsim(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     result = subprocess.run(
-        [sys.executable, "-m", "mavsim", "--version"], capture_output=True, text=True,
-        cwd=tmp_path, env=env, timeout=TIMEOUT_S, check=False,
+        [sys.executable, "-m", "mavsim", "--version"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=TIMEOUT_S,
+        check=False,
     )
     assert (result.returncode, result.stdout.strip()) == (0, "mavsim 0.1.0")
 

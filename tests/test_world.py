@@ -62,6 +62,7 @@ def sample_cv(x: np.ndarray) -> float:
 # Poisson point process
 # ---------------------------------------------------------------------------------------------
 
+
 def check_ppp_pure_gaps(seed: int) -> None:
     rng = np.random.default_rng(seed)
     rho, a, b = 0.02, -1000.0, 1_000_000.0  # 20 veh/km, ~20 000 gaps
@@ -117,8 +118,9 @@ def check_ppp_hard_core(seed: int) -> None:
     assert gaps.min() >= g - 1e-6
     theta = 1 / rho - g  # exponential part: sd theta, third / fourth central moments 2, 9 theta^k
     assert abs(gaps.mean() - 1 / rho) < Z * theta / np.sqrt(n)
-    assert abs(sample_cv(gaps) - theta * rho) < Z * cv_sd(1 / rho, theta, 2 * theta**3,
-                                                           9 * theta**4, n)
+    assert abs(sample_cv(gaps) - theta * rho) < Z * cv_sd(
+        1 / rho, theta, 2 * theta**3, 9 * theta**4, n
+    )
     assert stats.kstest(gaps - g, stats.expon(scale=theta).cdf).pvalue > ALPHA
 
 
@@ -234,10 +236,15 @@ def test_world_ego_and_volunteers():
 
 @pytest.mark.parametrize(
     "sections",
-    [{"seed": 32, "incidents": [INCIDENT]},
-     # a hard core wider than the ego's clearance, and a long incident column
-     {"seed": 33, "traffic": {"density_per_km_per_lane": 25.0, "min_gap_m": 30.0},
-      "incidents": [{"at_m": 60.0, "lane": 1, "vehicles": 6, "pedestrians": 0}]}],
+    [
+        {"seed": 32, "incidents": [INCIDENT]},
+        # a hard core wider than the ego's clearance, and a long incident column
+        {
+            "seed": 33,
+            "traffic": {"density_per_km_per_lane": 25.0, "min_gap_m": 30.0},
+            "incidents": [{"at_m": 60.0, "lane": 1, "vehicles": 6, "pedestrians": 0}],
+        },
+    ],
 )
 def test_world_traffic_arrays(sections):
     w = make_world(**sections)
@@ -342,10 +349,9 @@ def test_world_low_density_extends_interval(seed):
 # Determinism and the per-concern seed split
 # ---------------------------------------------------------------------------------------------
 
+
 def same_arrays(x, y) -> bool:
-    return all(
-        np.array_equal(getattr(x, f.name), getattr(y, f.name)) for f in fields(x)
-    )
+    return all(np.array_equal(getattr(x, f.name), getattr(y, f.name)) for f in fields(x))
 
 
 def test_same_seed_same_world():
@@ -408,6 +414,7 @@ def test_world_uses_one_stream_per_concern():
 # Pedestrians
 # ---------------------------------------------------------------------------------------------
 
+
 def test_pedestrian_placements_and_kinematics():
     # seeds 51..54, 500 pedestrians each; shares 1 : 0.4 : 0.6 -> 0.5 : 0.2 : 0.3
     placement = {"roadside": 1.0, "shoulder": 0.4, "crossing": 0.6}
@@ -415,8 +422,9 @@ def test_pedestrian_placements_and_kinematics():
     counts = np.zeros(3)
     walk_n = walk_k = 0
     for seed in range(51, 55):
-        w = make_world(seed=seed, pedestrians={"count": 500, "placement": placement},
-                       incidents=incidents)
+        w = make_world(
+            seed=seed, pedestrians={"count": 500, "placement": placement}, incidents=incidents
+        )
         sc, p = w.scene, w.pedestrians
         ps = sc.pedestrians
         edge, sh = w.road.half_width_m, sc.road.shoulder_width_m
@@ -424,8 +432,9 @@ def test_pedestrian_placements_and_kinematics():
         assert np.all((p.height_m >= ps.height_m[0]) & (p.height_m <= ps.height_m[1]))
         absl = np.abs(p.l0_m)
         pl = p.placement
-        road, shoulder, side, inc = (pl == PLACEMENTS.index(k) for k in
-                                     ("crossing", "shoulder", "roadside", "incident"))
+        road, shoulder, side, inc = (
+            pl == PLACEMENTS.index(k) for k in ("crossing", "shoulder", "roadside", "incident")
+        )
         assert np.all((absl[shoulder] >= edge) & (absl[shoulder] <= edge + sh))
         assert np.all(absl[side] > edge + sh)
         assert np.all(absl[road] < edge)
@@ -460,9 +469,11 @@ def test_pedestrian_placements_and_kinematics():
 
 @pytest.mark.parametrize("shoulder", [0.0, 0.3, 0.5, 2.5])
 def test_shoulder_pedestrians_stay_on_narrow_shoulders(shoulder):
-    w = make_world(seed=55, road={"shoulder_width_m": shoulder},
-                   pedestrians={"count": 200, "placement": {"roadside": 0, "shoulder": 1,
-                                                            "crossing": 0}})
+    w = make_world(
+        seed=55,
+        road={"shoulder_width_m": shoulder},
+        pedestrians={"count": 200, "placement": {"roadside": 0, "shoulder": 1, "crossing": 0}},
+    )
     absl = np.abs(w.pedestrians.l0_m)
     edge = w.road.half_width_m
     assert np.all(w.pedestrians.placement == PLACEMENTS.index("shoulder"))
@@ -471,8 +482,9 @@ def test_shoulder_pedestrians_stay_on_narrow_shoulders(shoulder):
 
 def test_pedestrian_density_count_is_poisson_mean():
     # seed 56: count null, 40 / km over [15, 265] -> Poisson(10); 1000 draws
-    scene = parse_scene({"pedestrians": {"count": None, "density_per_km": 40.0,
-                                         "interval_m": [15.0, 265.0]}})
+    scene = parse_scene(
+        {"pedestrians": {"count": None, "density_per_km": 40.0, "interval_m": [15.0, 265.0]}}
+    )
     road = Road.from_spec(scene.road)
     rng = np.random.default_rng(56)
     n = np.array([len(populate_pedestrians(scene, road, rng)) for _ in range(1000)])
@@ -483,6 +495,7 @@ def test_pedestrian_density_count_is_poisson_mean():
 # ---------------------------------------------------------------------------------------------
 # Roads
 # ---------------------------------------------------------------------------------------------
+
 
 def test_straight_road_to_world():
     road = Road.from_spec(RoadSpec(kind="straight", length_m=1000.0))
@@ -509,14 +522,22 @@ def segment_headings(road: Road) -> np.ndarray:
 
 @pytest.mark.parametrize(
     ("start", "bend", "radius", "direction"),
-    [(300.0, 250.0, 250.0, "left"),   # the default, on the table grid
-     (137.3, 100.3, 60.0, "left"),    # bend ends off the grid
-     (0.0, 100.0, 60.0, "right"),     # bend from the very start
-     (300.0, 250.0, 30.0, "left")],   # heading past pi (8.3 rad): unwrap
+    [
+        (300.0, 250.0, 250.0, "left"),  # the default, on the table grid
+        (137.3, 100.3, 60.0, "left"),  # bend ends off the grid
+        (0.0, 100.0, 60.0, "right"),  # bend from the very start
+        (300.0, 250.0, 30.0, "left"),
+    ],  # heading past pi (8.3 rad): unwrap
 )
 def test_curved_road(start, bend, radius, direction):
-    spec = RoadSpec(kind="curved", length_m=1000.0, curve_start_m=start, bend_length_m=bend,
-                    curve_radius_m=radius, curve_direction=direction)
+    spec = RoadSpec(
+        kind="curved",
+        length_m=1000.0,
+        curve_start_m=start,
+        bend_length_m=bend,
+        curve_radius_m=radius,
+        curve_direction=direction,
+    )
     road = Road.from_spec(spec)
     sign = 1.0 if direction == "left" else -1.0
     turn = sign * bend / radius
@@ -545,8 +566,14 @@ def test_curved_road(start, bend, radius, direction):
 
 def test_winding_road_returns_to_heading_zero():
     start, bend, radius = 300.3, 150.2, 200.0
-    spec = RoadSpec(kind="winding", length_m=2000.0, curve_start_m=start, bend_length_m=bend,
-                    curve_radius_m=radius, curve_direction="left")
+    spec = RoadSpec(
+        kind="winding",
+        length_m=2000.0,
+        curve_start_m=start,
+        bend_length_m=bend,
+        curve_radius_m=radius,
+        curve_direction="left",
+    )
     road = Road.from_spec(spec)
     k = bend / radius
     marks = start + bend * np.arange(5)
@@ -567,16 +594,24 @@ def test_winding_road_returns_to_heading_zero():
 # No global RNG anywhere
 # ---------------------------------------------------------------------------------------------
 
-ALLOWED_NP_RANDOM = {"default_rng", "Generator", "SeedSequence", "BitGenerator", "PCG64",
-                     "PCG64DXSM", "Philox", "SFC64", "MT19937"}
+ALLOWED_NP_RANDOM = {
+    "default_rng",
+    "Generator",
+    "SeedSequence",
+    "BitGenerator",
+    "PCG64",
+    "PCG64DXSM",
+    "Philox",
+    "SFC64",
+    "MT19937",
+}
 NP_RANDOM_CALL = re.compile(r"\b(?:np|numpy)\.random\.(\w+)\s*\(")
 FROM_NP_RANDOM = re.compile(r"^\s*from\s+numpy\.random\s+import\s+(.+)$", re.M)
 STDLIB_RANDOM = re.compile(r"^\s*(?:import\s+random\b|from\s+random\s+import\b)", re.M)
 
 
 def global_rng_uses(text: str) -> list[str]:
-    bad = [m.group(0) for m in NP_RANDOM_CALL.finditer(text)
-           if m.group(1) not in ALLOWED_NP_RANDOM]
+    bad = [m.group(0) for m in NP_RANDOM_CALL.finditer(text) if m.group(1) not in ALLOWED_NP_RANDOM]
     for m in FROM_NP_RANDOM.finditer(text):
         names = {n.strip().split(" as ")[0] for n in m.group(1).strip("() ").split(",")}
         bad += [f"from numpy.random import {n}" for n in names - ALLOWED_NP_RANDOM if n]
@@ -586,13 +621,17 @@ def global_rng_uses(text: str) -> list[str]:
 
 def test_global_rng_pattern_self_check():
     assert global_rng_uses("np.random.seed(0)\nx = np.random.normal(0, 1)\n") == [
-        "np.random.seed(", "np.random.normal("]
+        "np.random.seed(",
+        "np.random.normal(",
+    ]
     assert global_rng_uses("numpy.random.rand (3)")
     assert global_rng_uses("import random\n")
     assert global_rng_uses("from random import choice\n")
     assert global_rng_uses("from numpy.random import default_rng, shuffle\n")
-    ok = ("rng = np.random.default_rng(np.random.SeedSequence(1))\nrng.normal(0, 1)\n"
-          "def f(rng: np.random.Generator): return rng.random(3)\nimport randomness\n")
+    ok = (
+        "rng = np.random.default_rng(np.random.SeedSequence(1))\nrng.normal(0, 1)\n"
+        "def f(rng: np.random.Generator): return rng.random(3)\nimport randomness\n"
+    )
     assert global_rng_uses(ok) == []
 
 
@@ -600,6 +639,8 @@ def test_no_global_rng_in_sources():
     offenders = []
     for pkg in ("mavsim", "agents", "transport"):
         for path in sorted((REPO / pkg).rglob("*.py")):
-            offenders += [f"{path.relative_to(REPO)}: {u}"
-                          for u in global_rng_uses(path.read_text(encoding="utf-8"))]
+            offenders += [
+                f"{path.relative_to(REPO)}: {u}"
+                for u in global_rng_uses(path.read_text(encoding="utf-8"))
+            ]
     assert not offenders, "global RNG use: " + "; ".join(offenders)

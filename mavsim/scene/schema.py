@@ -42,15 +42,20 @@ class Road(_Section):
         2.5, ge=0.0, le=10.0, description="Paved shoulder on each side in m. Default 2.5."
     )
     curve_radius_m: float = Field(
-        250.0, ge=30.0, le=100_000.0,
+        250.0,
+        ge=30.0,
+        le=100_000.0,
         description="Bend radius in m (curved, winding). Default 250.",
     )
     curve_start_m: float = Field(
-        300.0, ge=0.0, description="Arc length where the bend starts, in m (curved, winding). "
-        "Default 300.",
+        300.0,
+        ge=0.0,
+        description="Arc length where the bend starts, in m (curved, winding). Default 300.",
     )
     bend_length_m: float = Field(
-        250.0, ge=10.0, description="Arc length of each bend in m (curved: the single bend; "
+        250.0,
+        ge=10.0,
+        description="Arc length of each bend in m (curved: the single bend; "
         "winding: each alternating bend). Default 250.",
     )
     curve_direction: Literal["left", "right"] = Field(
@@ -69,9 +74,7 @@ class SpeedDistribution(_Section):
     @model_validator(mode="after")
     def _bounds(self) -> SpeedDistribution:
         if self.min_mps > self.max_mps:
-            raise ValueError(
-                f"min_mps ({self.min_mps}) must be <= max_mps ({self.max_mps})"
-            )
+            raise ValueError(f"min_mps ({self.min_mps}) must be <= max_mps ({self.max_mps})")
         return self
 
 
@@ -100,7 +103,8 @@ class Traffic(_Section):
         20.0, le=200.0, description="PPP density rho in vehicles per km per lane. Default 20."
     )
     interval_m: tuple[float, float] = Field(
-        (-150.0, 900.0), strict=False,
+        (-150.0, 900.0),
+        strict=False,
         description="Interval [a, b] of the PPP, in m of arc length relative to the ego's "
         "start. Extended forward when fewer than cp.volunteers vehicles lie ahead of the "
         "ego. Default [-150, 900].",
@@ -164,25 +168,33 @@ class Pedestrians(_Section):
     """Pedestrians: the objects to detect."""
 
     count: int | None = Field(
-        12, ge=0, le=500, description="Number of pedestrians; null to use density_per_km. "
-        "Default 12.",
+        12,
+        ge=0,
+        le=500,
+        description="Number of pedestrians; null to use density_per_km. Default 12.",
     )
     density_per_km: NonNegFloat | None = Field(
-        None, le=2000.0, description="Poisson density in pedestrians per km of road over "
+        None,
+        le=2000.0,
+        description="Poisson density in pedestrians per km of road over "
         "interval_m, used when count is null. Default null.",
     )
     interval_m: tuple[float, float] = Field(
-        (15.0, 250.0), strict=False,
+        (15.0, 250.0),
+        strict=False,
         description="Interval of arc length ahead of the ego's start where pedestrians "
         "stand, in m. Default [15, 250].",
     )
     placement: Placement = Field(default_factory=Placement)
     walking_speed_mps: tuple[float, float] = Field(
-        (0.8, 1.8), strict=False, description="Walking speed range [min, max] in m/s (uniform). "
-        "Default [0.8, 1.8].",
+        (0.8, 1.8),
+        strict=False,
+        description="Walking speed range [min, max] in m/s (uniform). Default [0.8, 1.8].",
     )
     height_m: tuple[float, float] = Field(
-        (1.5, 1.95), strict=False, description="Height range [min, max] in m (uniform). Default [1.5, 1.95].",
+        (1.5, 1.95),
+        strict=False,
+        description="Height range [min, max] in m (uniform). Default [1.5, 1.95].",
     )
     walking_share: Fraction = Field(
         0.6, description="Fraction walking (the rest stand). Default 0.6."
@@ -191,7 +203,11 @@ class Pedestrians(_Section):
     @model_validator(mode="before")
     @classmethod
     def _density_replaces_count(cls, data: Any) -> Any:
-        if isinstance(data, dict) and data.get("density_per_km") is not None and "count" not in data:
+        if (
+            isinstance(data, dict)
+            and data.get("density_per_km") is not None
+            and "count" not in data
+        ):
             data = {**data, "count": None}
         return data
 
@@ -235,11 +251,15 @@ class Weather(_Section):
     """Fog by the atmospheric scattering model I = J t + A (1 - t), t = exp(-beta d)."""
 
     fog_mor_m: PositiveFloat | None = Field(
-        80.0, description="Meteorological optical range in m; null for clear weather. "
+        80.0,
+        description="Meteorological optical range in m; null for clear weather. "
         "Default 80 (dense fog).",
     )
     contrast_threshold: float = Field(
-        0.05, gt=0, lt=1, description="Contrast threshold defining the MOR: "
+        0.05,
+        gt=0,
+        lt=1,
+        description="Contrast threshold defining the MOR: "
         "beta = -ln(threshold) / MOR (0.05 gives 2.996 / MOR, the WMO definition). "
         "Default 0.05.",
     )
@@ -247,8 +267,10 @@ class Weather(_Section):
         0.8, description="Fog brightness A as a fraction of full white. Default 0.8."
     )
     daylight: float = Field(
-        1.0, ge=0.05, le=1.5, description="Scene illumination factor on surface colours. "
-        "Default 1.0.",
+        1.0,
+        ge=0.05,
+        le=1.5,
+        description="Scene illumination factor on surface colours. Default 1.0.",
     )
 
     @property
@@ -266,11 +288,10 @@ class Camera(_Section):
 
     width_px: int = Field(320, ge=16, le=4096, description="Image width in px. Default 320.")
     height_px: int = Field(192, ge=16, le=4096, description="Image height in px. Default 192.")
-    focal_length_mm: PositiveFloat = Field(
-        3.6, description="Focal length r in mm. Default 3.6."
-    )
+    focal_length_mm: PositiveFloat = Field(3.6, description="Focal length r in mm. Default 3.6.")
     pixel_size_um: PositiveFloat = Field(
-        13.0, description="Pixel size u in micrometres (binned sensor). Default 13, which "
+        13.0,
+        description="Pixel size u in micrometres (binned sensor). Default 13, which "
         "with r = 3.6 mm gives f = 277 px and a 60 degree horizontal field of view at 320 px.",
     )
     exposure_s: NonNegFloat = Field(
@@ -283,22 +304,29 @@ class Camera(_Section):
         2.0, ge=-30, le=30, description="Downward pitch in degrees. Default 2."
     )
     blur_object_distance_m: PositiveFloat = Field(
-        10.0, description="z: perpendicular distance from the moving object to the pinhole "
+        10.0,
+        description="z: perpendicular distance from the moving object to the pinhole "
         "used by the blur model, in m. Default 10.",
     )
     blur_start_px: NonNegFloat = Field(
-        0.0, description="Q: start position of the object in the image in px. Default 0.",
+        0.0,
+        description="Q: start position of the object in the image in px. Default 0.",
     )
     blur_angle_deg: float = Field(
-        0.0, ge=0, lt=90, description="phi: angle between motion and image plane in "
-        "degrees. Default 0.",
+        0.0,
+        ge=0,
+        lt=90,
+        description="phi: angle between motion and image plane in degrees. Default 0.",
     )
     noise_std_dn: NonNegFloat = Field(
-        2.0, le=50.0, description="Gaussian sensor noise std in digital numbers. Default 2.",
+        2.0,
+        le=50.0,
+        description="Gaussian sensor noise std in digital numbers. Default 2.",
     )
     max_range_m: PositiveFloat = Field(
-        400.0, le=5000.0, description="Objects beyond this distance are not drawn, in m. "
-        "Default 400.",
+        400.0,
+        le=5000.0,
+        description="Objects beyond this distance are not drawn, in m. Default 400.",
     )
 
     @property
@@ -345,9 +373,7 @@ class Scene(_Section):
     @model_validator(mode="after")
     def _cross(self) -> Scene:
         if self.ego.lane >= self.road.lanes:
-            raise ValueError(
-                f"ego.lane ({self.ego.lane}) must be < road.lanes ({self.road.lanes})"
-            )
+            raise ValueError(f"ego.lane ({self.ego.lane}) must be < road.lanes ({self.road.lanes})")
         for k, inc in enumerate(self.incidents):
             if inc.lane >= self.road.lanes:
                 raise ValueError(

@@ -3,4 +3,11 @@
 from mavsim.sensors.camera import blur_length_px, extinction_per_m, fog_transmission
 from mavsim.sensors.renderer import Frame, PedestrianTruth, Renderer
 
-__all__ = ["Frame", "PedestrianTruth", "Renderer", "blur_length_px", "extinction_per_m", "fog_transmission"]
+__all__ = [
+    "Frame",
+    "PedestrianTruth",
+    "Renderer",
+    "blur_length_px",
+    "extinction_per_m",
+    "fog_transmission",
+]

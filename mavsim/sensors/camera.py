@@ -45,11 +45,13 @@ def rotation_world_to_camera(yaw_rad: float, pitch_rad: float) -> np.ndarray:
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
     # down = forward x right, written out (right has no z component)
-    return np.array([
-        [sy, -cy, 0.0],
-        [-sp * cy, -sp * sy, -cp * cy * cy - cp * sy * sy],
-        [cp * cy, cp * sy, -sp],
-    ])
+    return np.array(
+        [
+            [sy, -cy, 0.0],
+            [-sp * cy, -sp * sy, -cp * cy * cy - cp * sy * sy],
+            [cp * cy, cp * sy, -sp],
+        ]
+    )
 
 
 def horizontal_fov_deg(cam: Camera) -> float:

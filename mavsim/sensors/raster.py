@@ -123,8 +123,26 @@ def fill_poly(buf, uv, s, e, value, ox, oy, xs, spans):
 
 
 @njit(cache=True)
-def fill_surface(ids, albedo, depth, trans, uv, s, e, lid, rgb, pl, planar, xn, yn, ray, t_lut,
-                 lut_per_m, xs, spans):
+def fill_surface(
+    ids,
+    albedo,
+    depth,
+    trans,
+    uv,
+    s,
+    e,
+    lid,
+    rgb,
+    pl,
+    planar,
+    xn,
+    yn,
+    ray,
+    t_lut,
+    lut_per_m,
+    xs,
+    spans,
+):
     """Paint a surface: id and albedo, and for object surfaces (``planar``) the per-pixel depth
     ``|ray| / (A xn + B yn + C)`` and fog transmission from the interpolated exp table."""
     h, w = ids.shape
@@ -197,8 +215,12 @@ def painter_order(rect, bbox, valid, cam_s, cam_l):
         for j in range(i + 1, n):
             if not valid[j]:
                 continue
-            if (bbox[i, 0] > bbox[j, 2] or bbox[j, 0] > bbox[i, 2]
-                    or bbox[i, 1] > bbox[j, 3] or bbox[j, 1] > bbox[i, 3]):
+            if (
+                bbox[i, 0] > bbox[j, 2]
+                or bbox[j, 0] > bbox[i, 2]
+                or bbox[i, 1] > bbox[j, 3]
+                or bbox[j, 1] > bbox[i, 3]
+            ):
                 continue
             s_sep = 0
             fs = False
@@ -254,8 +276,9 @@ def painter_order(rect, bbox, valid, cam_s, cam_l):
 
 
 @njit(cache=True, fastmath=True)
-def shade(albedo, trans, grain, airlight, img):
-    """Koschmieder fog per pixel: I = J t + A (1 - t), with J the albedo times surface grain.
+def shade(albedo, trans, grain, airlight, ids, img):
+    """Koschmieder fog per pixel: I = J t + A (1 - t), with J the albedo times surface grain
+    (none on the sky: surface id 0).
 
     Flat float32 loops so that LLVM vectorises them.
     """
@@ -264,23 +287,64 @@ def shade(albedo, trans, grain, airlight, img):
     o = img.reshape(3 * n)
     t_ = trans.reshape(n)
     g_ = grain.reshape(n)
+    s_ = ids.reshape(n)
     lo, hi = np.float32(0.0), np.float32(255.0)
     half = np.float32(0.5)
+    one = np.float32(1.0)
     for i in range(n):
         t = t_[i]
         base = airlight - airlight * t + half
-        g = g_[i] * t
+        g = (g_[i] if s_[i] != 0 else one) * t
         o[3 * i] = np.uint8(min(max(base + np.float32(a[3 * i]) * g, lo), hi))
         o[3 * i + 1] = np.uint8(min(max(base + np.float32(a[3 * i + 1]) * g, lo), hi))
         o[3 * i + 2] = np.uint8(min(max(base + np.float32(a[3 * i + 2]) * g, lo), hi))
 
 
 @njit(cache=True)
-def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, obj_rect, obj_active,
-                 obj_ped, rot, origin, cam_s, cam_l, ground_verts, ground_start, ground_ids,
-                 plane, color, owner, first_object_id, base_ids, base_albedo, xn, yn, ray,
-                 ground_depth, ground_t, t_lut, lut_per_m, f, cx, cy, airlight, grain, daylight,
-                 ids, depth, img, obj_bbox, obj_live, ped_total, ped_seen):
+def render_frame(
+    verts_w,
+    start,
+    poly_surface,
+    poly_obj,
+    poly_cull,
+    surf_color,
+    obj_rect,
+    obj_active,
+    obj_ped,
+    rot,
+    origin,
+    cam_s,
+    cam_l,
+    ground_verts,
+    ground_start,
+    ground_ids,
+    plane,
+    color,
+    owner,
+    first_object_id,
+    base_ids,
+    base_albedo,
+    xn,
+    yn,
+    ray,
+    ground_depth,
+    ground_t,
+    t_lut,
+    lut_per_m,
+    f,
+    cx,
+    cy,
+    airlight,
+    grain,
+    daylight,
+    ids,
+    depth,
+    img,
+    obj_bbox,
+    obj_live,
+    ped_total,
+    ped_seen,
+):
     """Rasterise one camera frame from a world snapshot; returns the number of surface ids used.
 
     ``plane``/``color``/``owner`` hold entries [0, first_object_id) for the ground on entry and
@@ -365,12 +429,32 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
     spans = np.empty((hh * MAX_SPANS_PER_ROW, 3), np.int64)
     rgb = np.empty(3, np.uint8)
     for g in range(ground_ids.shape[0]):
-        e = clip_project_one(ground_verts, ground_start[g], ground_start[g + 1], f, cx, cy, NEAR_M, guv, 0)
+        e = clip_project_one(
+            ground_verts, ground_start[g], ground_start[g + 1], f, cx, cy, NEAR_M, guv, 0
+        )
         gid = ground_ids[g]
         for c in range(3):
             rgb[c] = np.uint8(color[gid, c])
-        fill_surface(ids, albedo, depth, trans, guv, 0, e, gid, rgb, plane[gid], False, xn, yn, ray,
-                     t_lut, lut_per_m, xs, spans)
+        fill_surface(
+            ids,
+            albedo,
+            depth,
+            trans,
+            guv,
+            0,
+            e,
+            gid,
+            rgb,
+            plane[gid],
+            False,
+            xn,
+            yn,
+            ray,
+            t_lut,
+            lut_per_m,
+            xs,
+            spans,
+        )
     local = np.full(surf_color.shape[0], -1, np.int64)
     next_id = first_object_id
     for i in order:
@@ -386,15 +470,37 @@ def render_frame(verts_w, start, poly_surface, poly_obj, poly_cull, surf_color, 
                 lid = next_id
                 next_id += 1
                 local[sidx] = lid
-                plane[lid, 0], plane[lid, 1], plane[lid, 2] = pplane[k, 0], pplane[k, 1], pplane[k, 2]
+                plane[lid, 0], plane[lid, 1], plane[lid, 2] = (
+                    pplane[k, 0],
+                    pplane[k, 1],
+                    pplane[k, 2],
+                )
                 for c in range(3):
                     color[lid, c] = min(surf_color[sidx, c] * daylight, 255.0)
                 owner[lid] = o
             for c in range(3):
                 rgb[c] = np.uint8(color[lid, c])
-            fill_surface(ids, albedo, depth, trans, uv, ustart[k], ustart[k + 1], lid, rgb, plane[lid],
-                         True, xn, yn, ray, t_lut, lut_per_m, xs, spans)
-    shade(albedo, trans, grain, np.float32(airlight), img)
+            fill_surface(
+                ids,
+                albedo,
+                depth,
+                trans,
+                uv,
+                ustart[k],
+                ustart[k + 1],
+                lid,
+                rgb,
+                plane[lid],
+                True,
+                xn,
+                yn,
+                ray,
+                t_lut,
+                lut_per_m,
+                xs,
+                spans,
+            )
+    shade(albedo, trans, grain, np.float32(airlight), ids, img)
     # 5. pedestrians: whole-figure pixel count (union of parts) and visible pixels
     h, w = ids.shape
     for i in range(n_live):

@@ -119,7 +119,11 @@ class Renderer:
         pad = 64
         sigma = cam.noise_std_dn
         if sigma > 0:
-            noise = np.clip(np.round(rng.normal(0.0, sigma, (self.height + pad, self.width + pad, 3))), -127, 127)
+            noise = np.clip(
+                np.round(rng.normal(0.0, sigma, (self.height + pad, self.width + pad, 3))),
+                -127,
+                127,
+            )
             self.noise_pos = np.ascontiguousarray(np.maximum(noise, 0).astype(np.uint8))
             self.noise_neg = np.ascontiguousarray(np.maximum(-noise, 0).astype(np.uint8))
         else:
@@ -130,13 +134,15 @@ class Renderer:
         self.shoulder = spec.shoulder_width_m
         self.lane_w = spec.lane_width_m
         self.lanes = spec.lanes
-        self.ground_steps = np.concatenate([
-            np.array([-3.0, 0.0]), np.geomspace(1.0, 30.0, 12), np.linspace(33.0, 150.0, 14),
-            np.geomspace(160.0, cam.max_range_m + 100.0, 10)])
+        self.ground_steps = np.concatenate(
+            [
+                np.array([-3.0, 0.0]),
+                np.geomspace(1.0, 30.0, 12),
+                np.linspace(33.0, 150.0, 14),
+                np.geomspace(160.0, cam.max_range_m + 100.0, 10),
+            ]
+        )
         self._ground_cache: dict[tuple[float, float, float], tuple[np.ndarray, ...]] = {}
-        sky = self._ground_static(rotation_world_to_camera(0.0, math.radians(cam.pitch_deg)),
-                                  cam.mount_height_m)[0] == ID_SKY
-        self.grain[sky] = 1.0  # the sky has no surface grain
         self._ground_template()
         self._builder = SnapshotBuilder(world)
         self._snapshot: Snapshot | None = None
@@ -160,21 +166,33 @@ class Renderer:
         """
         pose = self.world.camera_pose(vehicle, t_s)
         if frame_key is None:
-            frame_key = vehicle * 7919 + int(round(t_s * 1000.0))
+            frame_key = vehicle * 7919 + round(t_s * 1000.0)
         speed = float(self.world.vehicles.speed_mps[vehicle])
         return self.render(pose, t_s, speed, exclude_vehicle=vehicle, frame_key=frame_key)
 
-    def render(self, pose: CameraPose, t_s: float, speed_mps: float, exclude_vehicle: int | None = None,
-               frame_key: int = 0) -> Frame:
+    def render(
+        self,
+        pose: CameraPose,
+        t_s: float,
+        speed_mps: float,
+        exclude_vehicle: int | None = None,
+        frame_key: int = 0,
+    ) -> Frame:
         """Render a camera at ``pose`` moving at ``speed_mps`` at world time ``t_s``."""
         snap = self.snapshot(t_s)
         rot = rotation_world_to_camera(pose.yaw_rad, pose.pitch_rad)
         origin = np.array([pose.x_m, pose.y_m, pose.z_m])
-        base_ids, base_albedo, ground_depth, ground_t, ground_plane = self._ground_static(rot, pose.z_m)
+        base_ids, base_albedo, ground_depth, ground_t, ground_plane = self._ground_static(
+            rot, pose.z_m
+        )
         plane = np.zeros((MAX_IDS, 3))
         color = np.zeros((MAX_IDS, 3))
-        for i, rgb in ((ID_TERRAIN, TERRAIN_RGB), (ID_SHOULDER, SHOULDER_RGB), (ID_ROAD, ROAD_RGB),
-                       (ID_PAINT, PAINT_RGB)):
+        for i, rgb in (
+            (ID_TERRAIN, TERRAIN_RGB),
+            (ID_SHOULDER, SHOULDER_RGB),
+            (ID_ROAD, ROAD_RGB),
+            (ID_PAINT, PAINT_RGB),
+        ):
             plane[i] = ground_plane
             color[i] = np.minimum(rgb * self.daylight, 255.0)
         color[ID_SKY] = np.minimum(SKY_RGB * self.daylight, 255.0)
@@ -194,13 +212,51 @@ class Renderer:
         seen = np.zeros(n_obj, np.int64)
         live = np.zeros(n_obj, np.bool_)
         raster.render_frame(
-            snap.verts_w, snap.poly_start, snap.poly_surface, snap.poly_obj, snap.poly_cull,
-            snap.surf_color, rect, active, snap.obj_ped, rot, origin, pose.s_m, pose.l_m,
-            g_verts, g_start, g_ids, plane, color, owner, FIRST_OBJECT_ID, base_ids, base_albedo, self.xn,
-            self.yn, self.ray, ground_depth, ground_t, self.t_lut, self.lut_per_m, self.f, self.cx,
-            self.cy, self.airlight, self.grain, self.daylight, ids, depth, image, bbox, live, total, seen)
+            snap.verts_w,
+            snap.poly_start,
+            snap.poly_surface,
+            snap.poly_obj,
+            snap.poly_cull,
+            snap.surf_color,
+            rect,
+            active,
+            snap.obj_ped,
+            rot,
+            origin,
+            pose.s_m,
+            pose.l_m,
+            g_verts,
+            g_start,
+            g_ids,
+            plane,
+            color,
+            owner,
+            FIRST_OBJECT_ID,
+            base_ids,
+            base_albedo,
+            self.xn,
+            self.yn,
+            self.ray,
+            ground_depth,
+            ground_t,
+            self.t_lut,
+            self.lut_per_m,
+            self.f,
+            self.cx,
+            self.cy,
+            self.airlight,
+            self.grain,
+            self.daylight,
+            ids,
+            depth,
+            image,
+            bbox,
+            live,
+            total,
+            seen,
+        )
         blur = self.blur_px(speed_mps)
-        k = int(round(blur))
+        k = round(blur)
         if k > 1:
             image = cv2.blur(image, (k, 1), borderType=cv2.BORDER_REPLICATE)
         if self.noise_pos is not None:
@@ -209,7 +265,9 @@ class Renderer:
             cv2.add(image, self.noise_pos[sl], dst=image)
             cv2.subtract(image, self.noise_neg[sl], dst=image)
         in_view = snap.obj_vehicle[live & (snap.obj_vehicle >= 0)]
-        return Frame(image, depth, ids, self._truth(snap, origin, bbox, total, seen), blur, pose, in_view)
+        return Frame(
+            image, depth, ids, self._truth(snap, origin, bbox, total, seen), blur, pose, in_view
+        )
 
     # ------------------------------------------------------------------ helpers
     def _ground_static(self, rot: np.ndarray, height_m: float):
@@ -238,12 +296,16 @@ class Renderer:
         arc lengths are relative to the first dash at or behind the camera.
         """
         hw, sh = self.half_w, self.shoulder
-        offsets = np.array([-(hw + sh), hw + sh, -hw, hw, -hw + 0.1, -hw + 0.25, hw - 0.25, hw - 0.1])
+        offsets = np.array(
+            [-(hw + sh), hw + sh, -hw, hw, -hw + 0.1, -hw + 0.25, hw - 0.25, hw - 0.1]
+        )
         steps = self.ground_steps
         n = steps.size
         ds, dl = np.repeat(steps, offsets.size), np.tile(offsets, n)
         grid = np.arange(n * offsets.size).reshape(n, offsets.size)
-        order = [np.concatenate([grid[:, a], grid[::-1, b]]) for a, b in ((0, 1), (2, 3), (4, 5), (6, 7))]
+        order = [
+            np.concatenate([grid[:, a], grid[::-1, b]]) for a, b in ((0, 1), (2, 3), (4, 5), (6, 7))
+        ]
         sizes = [2 * n] * 4
         ids = [ID_SHOULDER, ID_ROAD, ID_PAINT, ID_PAINT]
         dash_s = np.zeros(0)
@@ -288,6 +350,11 @@ class Renderer:
         boxes = np.clip(b, 0.0, [self.width - 1, self.height - 1, self.width - 1, self.height - 1])
         vis = np.minimum(seen[objs] / np.maximum(tot, 1), 1.0)
         return PedestrianTruth(
-            index=snap.obj_ped[objs], box_xyxy_px=boxes.astype(np.float32), position_m=feet,
-            distance_m=dist, visible_fraction=vis, transmission=np.exp(-self.beta * dist),
-            height_px=b[:, 3] - b[:, 1])
+            index=snap.obj_ped[objs],
+            box_xyxy_px=boxes.astype(np.float32),
+            position_m=feet,
+            distance_m=dist,
+            visible_fraction=vis,
+            transmission=np.exp(-self.beta * dist),
+            height_px=b[:, 3] - b[:, 1],
+        )

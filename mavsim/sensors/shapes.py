@@ -10,19 +10,27 @@ import numpy as np
 
 # box corners: bit 0 -> +x (front), bit 1 -> +y (left), bit 2 -> +z (top); origin bottom centre
 BOX_CORNERS = np.array(
-    [[(i & 1) - 0.5, ((i >> 1) & 1) - 0.5, (i >> 2) & 1] for i in range(8)], np.float64)
+    [[(i & 1) - 0.5, ((i >> 1) & 1) - 0.5, (i >> 2) & 1] for i in range(8)], np.float64
+)
 # faces listed bottom, bottom, top, top (the window code relies on it), wound so that Newell's
 # normal points outward (back-face culling relies on it); top face last
-BOX_FACES = np.array([
-    [2, 0, 4, 6],  # rear  (x = -L/2)
-    [1, 3, 7, 5],  # front (x = +L/2)
-    [0, 1, 5, 4],  # right (y = -W/2)
-    [3, 2, 6, 7],  # left  (y = +W/2)
-    [4, 5, 7, 6],  # top   (z = H)
-])
+BOX_FACES = np.array(
+    [
+        [2, 0, 4, 6],  # rear  (x = -L/2)
+        [1, 3, 7, 5],  # front (x = +L/2)
+        [0, 1, 5, 4],  # right (y = -W/2)
+        [3, 2, 6, 7],  # left  (y = +W/2)
+        [4, 5, 7, 6],  # top   (z = H)
+    ]
+)
 FACE_SHADE = np.array([0.80, 0.86, 0.66, 0.70, 1.0], np.float32)
-CIRCLE_12 = np.stack([np.cos(np.linspace(0, 2 * np.pi, 12, endpoint=False)),
-                      np.sin(np.linspace(0, 2 * np.pi, 12, endpoint=False))], axis=1)
+CIRCLE_12 = np.stack(
+    [
+        np.cos(np.linspace(0, 2 * np.pi, 12, endpoint=False)),
+        np.sin(np.linspace(0, 2 * np.pi, 12, endpoint=False)),
+    ],
+    axis=1,
+)
 
 
 def face_window(face: np.ndarray) -> np.ndarray:
@@ -30,12 +38,24 @@ def face_window(face: np.ndarray) -> np.ndarray:
     b0, b1, t1, t0 = face[..., 0, :], face[..., 1, :], face[..., 2, :], face[..., 3, :]
     lo0, lo1 = b0 + (t0 - b0) * 0.55, b1 + (t1 - b1) * 0.55
     hi0, hi1 = b0 + (t0 - b0) * 0.88, b1 + (t1 - b1) * 0.88
-    return np.stack([lo0 + (lo1 - lo0) * 0.12, lo0 + (lo1 - lo0) * 0.88,
-                     hi0 + (hi1 - hi0) * 0.88, hi0 + (hi1 - hi0) * 0.12], axis=-2)
+    return np.stack(
+        [
+            lo0 + (lo1 - lo0) * 0.12,
+            lo0 + (lo1 - lo0) * 0.88,
+            hi0 + (hi1 - hi0) * 0.88,
+            hi0 + (hi1 - hi0) * 0.12,
+        ],
+        axis=-2,
+    )
 
 
-def _limb(pivot_a: np.ndarray, pivot_h: np.ndarray, length: np.ndarray, width: np.ndarray,
-          angle: np.ndarray) -> np.ndarray:
+def _limb(
+    pivot_a: np.ndarray,
+    pivot_h: np.ndarray,
+    length: np.ndarray,
+    width: np.ndarray,
+    angle: np.ndarray,
+) -> np.ndarray:
     """Quad hanging from a pivot, rotated by ``angle`` (rad) in the billboard plane: (n, 4, 2)."""
     ca, sa = np.cos(angle)[:, None], np.sin(angle)[:, None]
     la = np.array([-0.5, 0.5, 0.5, -0.5])[None] * width
@@ -48,15 +68,32 @@ def pedestrian_parts(height_m: np.ndarray, swing_rad: np.ndarray) -> dict[str, n
     head (n, 1, 12, 2), proportioned by height; ``swing_rad`` scissors legs and arms (gait)."""
     H = height_m[:, None]
     head_r = 0.066 * H
-    head = np.stack([0.85 * head_r * CIRCLE_12[None, :, 0],
-                     H - head_r + head_r * CIRCLE_12[None, :, 1]], axis=-1)[:, None]
+    head = np.stack(
+        [0.85 * head_r * CIRCLE_12[None, :, 0], H - head_r + head_r * CIRCLE_12[None, :, 1]],
+        axis=-1,
+    )[:, None]
     hip_h, sh_h = 0.52 * H, 0.82 * H
-    torso = np.stack([np.concatenate([-0.09 * H, 0.09 * H, 0.115 * H, -0.115 * H], 1),
-                      np.concatenate([hip_h, hip_h, sh_h, sh_h], 1)], axis=-1)[:, None]
-    legs = np.stack([_limb(-0.045 * H, hip_h, 0.52 * H, 0.075 * H, swing_rad + 0.03),
-                     _limb(0.045 * H, hip_h, 0.52 * H, 0.075 * H, -swing_rad - 0.03)], axis=1)
-    arms = np.stack([_limb(-0.125 * H, sh_h, 0.36 * H, 0.05 * H, -0.8 * swing_rad + 0.08),
-                     _limb(0.125 * H, sh_h, 0.36 * H, 0.05 * H, 0.8 * swing_rad - 0.08)], axis=1)
+    torso = np.stack(
+        [
+            np.concatenate([-0.09 * H, 0.09 * H, 0.115 * H, -0.115 * H], 1),
+            np.concatenate([hip_h, hip_h, sh_h, sh_h], 1),
+        ],
+        axis=-1,
+    )[:, None]
+    legs = np.stack(
+        [
+            _limb(-0.045 * H, hip_h, 0.52 * H, 0.075 * H, swing_rad + 0.03),
+            _limb(0.045 * H, hip_h, 0.52 * H, 0.075 * H, -swing_rad - 0.03),
+        ],
+        axis=1,
+    )
+    arms = np.stack(
+        [
+            _limb(-0.125 * H, sh_h, 0.36 * H, 0.05 * H, -0.8 * swing_rad + 0.08),
+            _limb(0.125 * H, sh_h, 0.36 * H, 0.05 * H, 0.8 * swing_rad - 0.08),
+        ],
+        axis=1,
+    )
     return {"legs": legs, "torso": torso, "arms": arms, "head": head}
 
 
@@ -74,8 +111,15 @@ def roadside_parts(kind: int, height_m: np.ndarray, width_m: np.ndarray) -> list
     if kind == 0:
         return [rect(-width_m / 2, width_m / 2, z, height_m)]
     if kind == 1:
-        return [rect(z - 0.05, z + 0.05, z, height_m),
-                rect(-width_m / 2, width_m / 2, height_m - 0.75 * width_m, height_m)]
-    crown = np.stack([0.5 * width_m[:, None] * CIRCLE_12[None, :, 0],
-                      0.68 * height_m[:, None] + 0.32 * height_m[:, None] * CIRCLE_12[None, :, 1]], -1)
+        return [
+            rect(z - 0.05, z + 0.05, z, height_m),
+            rect(-width_m / 2, width_m / 2, height_m - 0.75 * width_m, height_m),
+        ]
+    crown = np.stack(
+        [
+            0.5 * width_m[:, None] * CIRCLE_12[None, :, 0],
+            0.68 * height_m[:, None] + 0.32 * height_m[:, None] * CIRCLE_12[None, :, 1],
+        ],
+        -1,
+    )
     return [rect(z - 0.15, z + 0.15, z, 0.5 * height_m), crown]

@@ -80,8 +80,20 @@ class _Parts:
     n_obj: int = 0
     n_surf: int = 0
 
-    def add(self, verts, sizes, surf_local, obj_local, cull, colors, rects, vehicle=None, ped=None,
-            feet=None, height=None) -> None:
+    def add(
+        self,
+        verts,
+        sizes,
+        surf_local,
+        obj_local,
+        cull,
+        colors,
+        rects,
+        vehicle=None,
+        ped=None,
+        feet=None,
+        height=None,
+    ) -> None:
         n = len(rects)
         self.verts.append(np.asarray(verts, np.float64).reshape(-1, 3))
         self.sizes.append(np.asarray(sizes, np.int64))
@@ -90,7 +102,9 @@ class _Parts:
         self.cull.append(np.broadcast_to(np.asarray(cull, bool), (len(sizes),)).copy())
         self.colors.append(np.asarray(colors, np.float64).reshape(-1, 3))
         self.rects.append(np.asarray(rects, np.float64).reshape(n, 4))
-        self.vehicle.append(np.full(n, -1, np.int64) if vehicle is None else np.asarray(vehicle, np.int64))
+        self.vehicle.append(
+            np.full(n, -1, np.int64) if vehicle is None else np.asarray(vehicle, np.int64)
+        )
         self.ped.append(np.full(n, -1, np.int64) if ped is None else np.asarray(ped, np.int64))
         self.feet.append(np.zeros((n, 3)) if feet is None else np.asarray(feet, np.float64))
         self.height.append(np.zeros(n) if height is None else np.asarray(height, np.float64))
@@ -98,9 +112,9 @@ class _Parts:
         self.n_surf += len(self.colors[-1])
 
 
-def _across_road(world: World, s: np.ndarray, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _across_road(world: World, s: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Feet positions (n, 3) and the horizontal unit vector across the road (to the right)."""
-    x, y, h = world.road.to_world(s, l)
+    x, y, h = world.road.to_world(s, lat)
     feet = np.stack([x, y, np.zeros_like(x)], 1)
     side = np.stack([np.sin(h), -np.cos(h), np.zeros_like(h)], 1)
     return feet, side
@@ -151,8 +165,14 @@ class SnapshotBuilder:
         dims = np.stack([veh.length_m, veh.width_m, veh.height_m], 1)
         lc = BOX_CORNERS[None] * dims[:, None, :]
         ch, sh = np.cos(h)[:, None], np.sin(h)[:, None]
-        corners = np.stack([x[:, None] + lc[..., 0] * ch - lc[..., 1] * sh,
-                            y[:, None] + lc[..., 0] * sh + lc[..., 1] * ch, lc[..., 2]], axis=-1)
+        corners = np.stack(
+            [
+                x[:, None] + lc[..., 0] * ch - lc[..., 1] * sh,
+                y[:, None] + lc[..., 0] * sh + lc[..., 1] * ch,
+                lc[..., 2],
+            ],
+            axis=-1,
+        )
         faces = corners[:, BOX_FACES]  # (n, 5, 4, 3)
         windows = face_window(faces[:, :2])  # rear, front
         polys = np.concatenate([faces, windows], axis=1)  # (n, 7, 4, 3)
@@ -163,33 +183,64 @@ class SnapshotBuilder:
         colors = np.minimum(base[:, None, :] * shade[None, :, None], 255.0)
         colors[:, 5:] = WINDOW_RGB
         m = int(keep.sum())
-        rects = np.stack([s - dims[:, 0] / 2, s + dims[:, 0] / 2, veh.l_m - dims[:, 1] / 2,
-                          veh.l_m + dims[:, 1] / 2], 1)
-        parts.add(polys[keep], np.full(m, 4), np.arange(m), np.repeat(np.arange(n), keep.sum(1)),
-                  True, colors[keep], rects, vehicle=np.arange(n))
+        rects = np.stack(
+            [
+                s - dims[:, 0] / 2,
+                s + dims[:, 0] / 2,
+                veh.l_m - dims[:, 1] / 2,
+                veh.l_m + dims[:, 1] / 2,
+            ],
+            1,
+        )
+        parts.add(
+            polys[keep],
+            np.full(m, 4),
+            np.arange(m),
+            np.repeat(np.arange(n), keep.sum(1)),
+            True,
+            colors[keep],
+            rects,
+            vehicle=np.arange(n),
+        )
 
     def _pedestrians(self, parts: _Parts, t_s: float) -> None:
         peds = self.world.pedestrians
         n = len(peds)
         if n == 0:
             return
-        s, l = peds.at(t_s)
-        feet, side = _across_road(self.world, s, l)
+        s, lat = peds.at(t_s)
+        feet, side = _across_road(self.world, s, lat)
         # crossing walkers are seen side-on by traffic: their gait scissors in the image plane
         side_on = np.abs(peds.vl_mps) / np.maximum(np.hypot(peds.vs_mps, peds.vl_mps), 1e-9)
         gait = np.sin(peds.phase_rad + GAIT_RAD_PER_S * t_s)
         swing = np.where(peds.walking, GAIT_SWING_RAD * gait * (0.25 + 0.75 * side_on), 0.0)
         fig = pedestrian_parts(peds.height_m, swing)
-        ah = np.concatenate([fig["legs"].reshape(n, 8, 2), fig["torso"].reshape(n, 4, 2),
-                             fig["arms"].reshape(n, 8, 2), fig["head"].reshape(n, 12, 2)], axis=1)
+        ah = np.concatenate(
+            [
+                fig["legs"].reshape(n, 8, 2),
+                fig["torso"].reshape(n, 4, 2),
+                fig["arms"].reshape(n, 8, 2),
+                fig["head"].reshape(n, 12, 2),
+            ],
+            axis=1,
+        )
         verts = _billboard(feet, side, ah)
         colors = np.stack([peds.skin_rgb, peds.shirt_rgb, peds.trousers_rgb], 1).astype(np.float64)
         k = len(PED_PART_SIZES)
         r = PED_FOOTPRINT_M
-        rects = np.stack([s - r, s + r, l - r, l + r], 1)
-        parts.add(verts, np.tile(PED_PART_SIZES, n), (3 * np.arange(n)[:, None] + PED_PART_SURFACE).ravel(),
-                  np.repeat(np.arange(n), k), False, colors, rects, ped=np.arange(n), feet=feet,
-                  height=peds.height_m)
+        rects = np.stack([s - r, s + r, lat - r, lat + r], 1)
+        parts.add(
+            verts,
+            np.tile(PED_PART_SIZES, n),
+            (3 * np.arange(n)[:, None] + PED_PART_SURFACE).ravel(),
+            np.repeat(np.arange(n), k),
+            False,
+            colors,
+            rects,
+            ped=np.arange(n),
+            feet=feet,
+            height=peds.height_m,
+        )
 
     def _roadside_parts(self) -> list[tuple]:
         rs = self.world.roadside
@@ -207,10 +258,21 @@ class SnapshotBuilder:
                 colors = rs.color_rgb[ks].astype(np.float64)
             else:
                 stem = POST_RGB if kind == 1 else TRUNK_RGB
-                colors = np.stack([np.broadcast_to(stem, (n, 3)), rs.color_rgb[ks].astype(np.float64)], 1)
+                colors = np.stack(
+                    [np.broadcast_to(stem, (n, 3)), rs.color_rgb[ks].astype(np.float64)], 1
+                )
             r = 0.5 * rs.width_m[ks] if kind == 2 else np.full(n, 0.15)
             rects = np.stack([rs.s_m[ks] - r, rs.s_m[ks] + r, rs.l_m[ks] - r, rs.l_m[ks] + r], 1)
             sizes = np.tile([p.shape[1] for p in shapes], n)
-            out.append((verts, sizes, np.arange(n * per), np.repeat(np.arange(n), per), False,
-                        colors, rects))
+            out.append(
+                (
+                    verts,
+                    sizes,
+                    np.arange(n * per),
+                    np.repeat(np.arange(n), per),
+                    False,
+                    colors,
+                    rects,
+                )
+            )
         return out

@@ -11,19 +11,46 @@ from mavsim.world.road import Road
 from mavsim.world.traffic import sample_ppp_positions, sample_speeds_mps
 
 CAR_COLORS = np.array(
-    [[235, 235, 235], [190, 192, 196], [40, 40, 44], [150, 25, 30], [30, 60, 140],
-     [110, 112, 118], [30, 80, 50], [200, 170, 60], [90, 60, 40]], dtype=np.uint8)
+    [
+        [235, 235, 235],
+        [190, 192, 196],
+        [40, 40, 44],
+        [150, 25, 30],
+        [30, 60, 140],
+        [110, 112, 118],
+        [30, 80, 50],
+        [200, 170, 60],
+        [90, 60, 40],
+    ],
+    dtype=np.uint8,
+)
 TRUCK_COLORS = np.array(
-    [[225, 225, 220], [200, 40, 30], [40, 90, 160], [230, 200, 60], [70, 70, 75]], dtype=np.uint8)
+    [[225, 225, 220], [200, 40, 30], [40, 90, 160], [230, 200, 60], [70, 70, 75]], dtype=np.uint8
+)
 SKIN_COLORS = np.array(
     [[255, 220, 190], [230, 185, 150], [200, 150, 110], [150, 100, 70], [100, 65, 45]],
-    dtype=np.uint8)
+    dtype=np.uint8,
+)
 SHIRT_COLORS = np.array(
-    [[200, 30, 30], [30, 60, 160], [240, 240, 240], [30, 30, 30], [250, 200, 40], [60, 140, 60],
-     [120, 60, 140], [230, 110, 30], [150, 150, 150], [90, 50, 30], [60, 200, 200]], dtype=np.uint8)
+    [
+        [200, 30, 30],
+        [30, 60, 160],
+        [240, 240, 240],
+        [30, 30, 30],
+        [250, 200, 40],
+        [60, 140, 60],
+        [120, 60, 140],
+        [230, 110, 30],
+        [150, 150, 150],
+        [90, 50, 30],
+        [60, 200, 200],
+    ],
+    dtype=np.uint8,
+)
 TROUSER_COLORS = np.array(
     [[30, 40, 80], [25, 25, 25], [90, 90, 95], [120, 100, 70], [60, 60, 120], [160, 150, 130]],
-    dtype=np.uint8)
+    dtype=np.uint8,
+)
 MAX_EXTEND_STEPS = 200
 INCIDENT_SPACING_M = 7.0  # centre spacing of the stopped vehicles of one incident
 INCIDENT_CLEARANCE_M = 40.0  # no moving traffic this close to a stopped incident vehicle at t = 0
@@ -88,9 +115,7 @@ def populate_vehicles(
     kind_idx = rng.choice(len(kinds), size=n_traffic, p=shares)
     kind_names = [kinds[i] for i in kind_idx]
     speed = sample_speeds_mps(rng, tr.speed, n_traffic)
-    is_truck = (
-        (kind_idx == kinds.index("truck")) if "truck" in kinds else np.zeros(n_traffic, bool)
-    )
+    is_truck = (kind_idx == kinds.index("truck")) if "truck" in kinds else np.zeros(n_traffic, bool)
     colors = np.where(
         is_truck[:, None],
         TRUCK_COLORS[rng.integers(0, len(TRUCK_COLORS), n_traffic)],
@@ -118,10 +143,16 @@ def populate_vehicles(
     jitter = rng.uniform(-0.25, 0.25, s0.size)
     jitter[0] = 0.0
     vehicles = Vehicles(
-        s0_m=s0.astype(float), lane=lane.astype(int), l_m=l_m + jitter,
+        s0_m=s0.astype(float),
+        lane=lane.astype(int),
+        l_m=l_m + jitter,
         speed_mps=np.array(speeds, float),
-        kind=kind_arr, length_m=dims[:, 0], width_m=dims[:, 1], height_m=dims[:, 2],
-        color_rgb=np.array(color_list, np.uint8), stopped=np.array(stopped, bool),
+        kind=kind_arr,
+        length_m=dims[:, 0],
+        width_m=dims[:, 1],
+        height_m=dims[:, 2],
+        color_rgb=np.array(color_list, np.uint8),
+        stopped=np.array(stopped, bool),
     )
     ahead = np.flatnonzero((vehicles.s0_m > ego.start_m) & ~vehicles.stopped)
     ahead = ahead[np.argsort(vehicles.s0_m[ahead] - ego.start_m, kind="stable")]
@@ -170,8 +201,15 @@ def _incident_people(scene: Scene, road: Road, inc, rng: np.random.Generator) ->
     l0 = road.lane_center_m(inc.lane) + rng.choice([-1.0, 1.0], n) * rng.uniform(1.6, 3.0, n)
     height = rng.uniform(scene.pedestrians.height_m[0], scene.pedestrians.height_m[1], n)
     return Pedestrians(
-        s0, l0, np.zeros(n), np.zeros(n), height, np.zeros(n, bool), rng.uniform(0, 2 * np.pi, n),
-        np.full(n, PLACEMENTS.index("incident")), SKIN_COLORS[rng.integers(0, len(SKIN_COLORS), n)],
+        s0,
+        l0,
+        np.zeros(n),
+        np.zeros(n),
+        height,
+        np.zeros(n, bool),
+        rng.uniform(0, 2 * np.pi, n),
+        np.full(n, PLACEMENTS.index("incident")),
+        SKIN_COLORS[rng.integers(0, len(SKIN_COLORS), n)],
         SHIRT_COLORS[rng.integers(0, len(SHIRT_COLORS), n)],
         TROUSER_COLORS[rng.integers(0, len(TROUSER_COLORS), n)],
     )
@@ -203,7 +241,8 @@ def populate_roadside(scene: Scene, road: Road, rng: np.random.Generator) -> Roa
     tree_colors = np.array([[40, 90, 40], [60, 110, 50], [30, 70, 35]], np.uint8)
     pole_colors = np.array([[140, 140, 140], [100, 100, 100]], np.uint8)
     color = np.where(
-        (kind == 2)[:, None], tree_colors[rng.integers(0, 3, n)],
+        (kind == 2)[:, None],
+        tree_colors[rng.integers(0, 3, n)],
         np.where(
             (kind == 1)[:, None],
             sign_colors[rng.integers(0, 4, n)],
