@@ -18,6 +18,7 @@ import yaml
 from mavsim import cli
 from mavsim.errors import UserError
 from mavsim.scene import DEFAULT_SCENE, Scene, SceneError, load_scene, parse_scene
+from mavsim.scene.fields import schema_rows
 from mavsim.scene.schema import Incident
 
 REPO = Path(__file__).resolve().parents[1]
@@ -295,9 +296,9 @@ def test_schema_rows_cover_every_field() -> None:
         for p in _leaf_paths(scene.model_dump(mode="json"))
         if not p.startswith(("traffic.types.van.", "traffic.types.truck."))
     }
-    rows = {row.path for row in cli.schema_rows()}
+    rows = {row.path for row in schema_rows()}
     assert leaves <= rows, leaves - rows
-    assert all(row.type for row in cli.schema_rows())
+    assert all(row.type for row in schema_rows())
 
 
 # ---- the entry point ------------------------------------------------------------------------
