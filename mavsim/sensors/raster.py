@@ -538,3 +538,77 @@ def render_frame(
         ped_total[o] = total
         ped_seen[o] = seen
     return next_id
+
+
+@njit(cache=True)
+def ground_vertices(
+    rel_s, is_dash, lat, order, s_cam, first_dash, step_m, x_tab, y_tab, h_tab, rot, origin, out
+):
+    """Camera coordinates of the road's ground polygons from their road-relative samples.
+
+    Sample k sits at arc length ``s_cam + rel_s[k]`` (``first_dash + rel_s[k]`` for dashes) and
+    lateral offset ``lat[k]``; the centreline comes from the road tables (step ``step_m``), and
+    the road continues straight beyond either end. ``out[i]`` receives sample ``order[i]``.
+    """
+    n_tab = x_tab.shape[0]
+    s_end = step_m * (n_tab - 1)
+    for i in range(order.shape[0]):
+        k = order[i]
+        s = (first_dash if is_dash[k] else s_cam) + rel_s[k]
+        if s <= 0.0:
+            h = h_tab[0]
+            cx = x_tab[0] + s * math.cos(h)
+            cy = y_tab[0] + s * math.sin(h)
+        elif s >= s_end:
+            h = h_tab[n_tab - 1]
+            cx = x_tab[n_tab - 1] + (s - s_end) * math.cos(h)
+            cy = y_tab[n_tab - 1] + (s - s_end) * math.sin(h)
+        else:
+            q = s / step_m
+            j = min(int(q), n_tab - 2)
+            w = q - j
+            cx = x_tab[j] + (x_tab[j + 1] - x_tab[j]) * w
+            cy = y_tab[j] + (y_tab[j + 1] - y_tab[j]) * w
+            h = h_tab[j] + (h_tab[j + 1] - h_tab[j]) * w
+        dx = cx - lat[k] * math.sin(h) - origin[0]
+        dy = cy + lat[k] * math.cos(h) - origin[1]
+        dz = -origin[2]
+        out[i, 0] = rot[0, 0] * dx + rot[0, 1] * dy + rot[0, 2] * dz
+        out[i, 1] = rot[1, 0] * dx + rot[1, 1] * dy + rot[1, 2] * dz
+        out[i, 2] = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
+
+
+@njit(cache=True)
+def pedestrian_truth(total, seen, bbox, feet, height, origin, beta, width, height_px):
+    """Ground truth of the pedestrians whose figure reaches the image, nearest first.
+
+    Returns object indices, boxes clipped to the image, distance to the body centre (m),
+    visible fraction, fog transmission and the unclipped figure height (px).
+    """
+    objs = np.flatnonzero(total >= 0)
+    n = objs.shape[0]
+    dist = np.empty(n)
+    for i in range(n):
+        o = objs[i]
+        dx = feet[o, 0] - origin[0]
+        dy = feet[o, 1] - origin[1]
+        dz = feet[o, 2] + 0.5 * height[o] - origin[2]
+        dist[i] = math.sqrt(dx * dx + dy * dy + dz * dz)
+    order = np.argsort(dist, kind="mergesort")
+    out_obj = np.empty(n, np.int64)
+    boxes = np.empty((n, 4), np.float32)
+    d_out = np.empty(n)
+    vis = np.empty(n)
+    trans = np.empty(n)
+    hpx = np.empty(n)
+    lim = (width - 1.0, height_px - 1.0, width - 1.0, height_px - 1.0)
+    for i in range(n):
+        o = objs[order[i]]
+        out_obj[i] = o
+        for c in range(4):
+            boxes[i, c] = min(max(bbox[o, c], 0.0), lim[c])
+        d_out[i] = dist[order[i]]
+        vis[i] = min(seen[o] / max(total[o], 1), 1.0)
+        trans[i] = math.exp(-beta * d_out[i])
+        hpx[i] = bbox[o, 3] - bbox[o, 1]
+    return out_obj, boxes, d_out, vis, trans, hpx

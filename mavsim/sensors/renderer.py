@@ -28,6 +28,7 @@ from mavsim.sensors import raster
 from mavsim.sensors.camera import blur_length_px, rotation_world_to_camera
 from mavsim.sensors.raster import SKY_DEPTH_M
 from mavsim.sensors.snapshot import Snapshot, SnapshotBuilder
+from mavsim.world.road import TABLE_STEP_M
 from mavsim.world.world import CameraPose, World
 
 MAX_IDS = 256
@@ -145,12 +146,16 @@ class Renderer:
         self._ground_cache: dict[tuple[float, float, float], tuple[np.ndarray, ...]] = {}
         self._ground_template()
         self._builder = SnapshotBuilder(world)
+        self._blur_cache: dict[float, float] = {}
         self._snapshot: Snapshot | None = None
 
     # ------------------------------------------------------------------ public API
     def blur_px(self, speed_mps: float) -> float:
         """Blur length in px that this renderer applies for a camera moving at ``speed_mps``."""
-        return float(blur_length_px(self.cam, speed_mps))
+        blur = self._blur_cache.get(speed_mps)
+        if blur is None:
+            blur = self._blur_cache[speed_mps] = float(blur_length_px(self.cam, speed_mps))
+        return blur
 
     def snapshot(self, t_s: float) -> Snapshot:
         """The world's polygon soup at ``t_s`` (the last one is cached for the other cameras)."""
@@ -330,31 +335,44 @@ class Renderer:
 
     def _ground(self, rot, origin, pose: CameraPose):
         """Shoulders, carriageway, edge lines and dashed dividers in camera coordinates."""
+        road = self.world.road
         first_dash = math.floor(pose.s_m / self._dash_period) * self._dash_period
-        s = self._g_rel_s + np.where(self._g_is_dash, first_dash, pose.s_m)
-        x, y, _ = self.world.road.to_world(s, self._g_lat)
-        pts = np.stack([x - origin[0], y - origin[1], np.full_like(x, -origin[2])], 1)
-        verts = np.ascontiguousarray((pts @ rot.T)[self._g_order])
+        verts = np.empty((self._g_order.size, 3))
+        raster.ground_vertices(
+            self._g_rel_s,
+            self._g_is_dash,
+            self._g_lat,
+            self._g_order,
+            pose.s_m,
+            first_dash,
+            TABLE_STEP_M,
+            road.x_table_m,
+            road.y_table_m,
+            road.heading_table_rad,
+            rot,
+            origin,
+            verts,
+        )
         return verts, self._g_start, self._g_ids
 
     def _truth(self, snap: Snapshot, origin, bbox, total, seen) -> PedestrianTruth:
-        objs = np.flatnonzero(total >= 0)  # pedestrians whose figure reaches the image
-        b = bbox[objs]
-        feet = snap.ped_feet_w[objs]
-        centre = feet.copy()
-        centre[:, 2] += 0.5 * snap.ped_height_m[objs]
-        dist = np.sqrt(((centre - origin) ** 2).sum(axis=1))
-        order = np.argsort(dist, kind="stable")
-        b, dist, objs, feet = b[order], dist[order], objs[order], feet[order]
-        tot = total[objs]
-        boxes = np.clip(b, 0.0, [self.width - 1, self.height - 1, self.width - 1, self.height - 1])
-        vis = np.minimum(seen[objs] / np.maximum(tot, 1), 1.0)
+        objs, boxes, dist, vis, trans, hpx = raster.pedestrian_truth(
+            total,
+            seen,
+            bbox,
+            snap.ped_feet_w,
+            snap.ped_height_m,
+            origin,
+            self.beta,
+            float(self.width),
+            float(self.height),
+        )
         return PedestrianTruth(
             index=snap.obj_ped[objs],
-            box_xyxy_px=boxes.astype(np.float32),
-            position_m=feet,
+            box_xyxy_px=boxes,
+            position_m=snap.ped_feet_w[objs],
             distance_m=dist,
             visible_fraction=vis,
-            transmission=np.exp(-self.beta * dist),
-            height_px=b[:, 3] - b[:, 1],
+            transmission=trans,
+            height_px=hpx,
         )
