@@ -26,7 +26,7 @@ bench_app = typer.Typer(
 # The render benchmark's scene: the default scene with traffic and pedestrians set so that a
 # camera has about 20 vehicles and 10 pedestrians in view (the measured means are reported).
 RENDER_BENCH_OVERRIDES: dict[str, Any] = {
-    "traffic.density_per_km_per_lane": 15.0,
+    "traffic.density_per_km_per_lane": 16.0,
     "pedestrians.count": 30,
     "pedestrians.interval_m": [0.0, 900.0],
 }
