@@ -574,3 +574,29 @@ def test_truth_sorted_by_distance_and_clipped():
     # the 3 m one is cut by the image's left edge and bottom: clipped box, partly visible
     assert b[0, 0] == 0.0 and truth.visible_fraction[0] < 1.0
     assert truth.height_px[0] > b[0, 3] - b[0, 1]
+
+
+def test_dense_traffic_draws_every_near_vehicle() -> None:
+    """With hundreds of surfaces in view the nearest vehicles are still drawn (no id budget)."""
+    scene = parse_scene(
+        {
+            "seed": 5,
+            "road": {"lanes": 4},
+            "traffic": {"density_per_km_per_lane": 90.0, "min_gap_m": 9.0},
+            "weather": {"fog_mor_m": None},
+            "camera": {"noise_std_dn": 0.0, "exposure_s": 0.0},
+        }
+    )
+    world = World.from_scene(scene)
+    frame = Renderer(world, np.random.default_rng(0)).render_vehicle(0, 0.0)
+    assert len(frame.vehicles_in_view) > 60
+    veh = world.vehicles
+    same_lane = np.flatnonzero((veh.lane == veh.lane[0]) & (veh.s0_m > veh.s0_m[0]))
+    ahead = same_lane[np.argmin(veh.s0_m[same_lane])]
+    gap_m = veh.s0_m[ahead] - veh.length_m[ahead] / 2 - (veh.s0_m[0] + veh.length_m[0] / 2)
+    # the rear face of the vehicle ahead covers the image centre column just below the horizon
+    col = frame.surface_ids[:, scene.camera.width_px // 2]
+    rows = np.flatnonzero(col >= 8)
+    assert rows.size > 0
+    nearest = frame.depth_m[rows, scene.camera.width_px // 2].min()
+    assert abs(nearest - gap_m) < 0.1 * gap_m + 0.5

@@ -345,11 +345,15 @@ def render_frame(
     ped_total,
     ped_seen,
 ):
-    """Rasterise one camera frame from a world snapshot; returns the number of surface ids used.
+    """Rasterise one camera frame from a world snapshot; returns the size of the id space.
 
-    ``plane``/``color``/``owner`` hold entries [0, first_object_id) for the ground on entry and
-    receive the frame's object surfaces. ``obj_bbox`` gets each drawn object's screen box over its
-    clipped projection (x2 < x1 when not drawn); ``ped_total``/``ped_seen`` the figure's pixel
+    Surface ids: [0, first_object_id) are sky and ground (``color`` gives their albedo), and
+    snapshot surface k has id first_object_id + k, so ``ids`` must be wide enough (uint16).
+
+    ``plane`` holds the ground planes on entry and receives the drawn surfaces' planes; ``owner``
+    (size first_object_id + number of surfaces) receives each drawn surface's object.
+    ``obj_bbox`` gets each drawn object's screen box over its clipped projection (x2 < x1 when
+    not drawn); ``ped_total``/``ped_seen`` the figure's pixel
     count (in or out of the image) and how many of them are visible, for pedestrians whose figure
     reaches the image (others keep the caller's values, -1 by convention); ``obj_live`` marks
     the objects whose screen box reaches the image.
@@ -455,31 +459,17 @@ def render_frame(
             xs,
             spans,
         )
-    local = np.full(surf_color.shape[0], -1, np.int64)
-    next_id = first_object_id
     for i in order:
         o = live[i]
         for k in range(obj_start[o], obj_start[o + 1]):
             if not enabled[k] or ustart[k + 1] - ustart[k] < 3:
                 continue
             sidx = poly_surface[k]
-            lid = local[sidx]
-            if lid < 0:
-                if next_id >= plane.shape[0]:
-                    continue  # id budget exhausted: the farthest leftovers are not drawn
-                lid = next_id
-                next_id += 1
-                local[sidx] = lid
-                plane[lid, 0], plane[lid, 1], plane[lid, 2] = (
-                    pplane[k, 0],
-                    pplane[k, 1],
-                    pplane[k, 2],
-                )
-                for c in range(3):
-                    color[lid, c] = min(surf_color[sidx, c] * daylight, 255.0)
-                owner[lid] = o
+            lid = first_object_id + sidx  # one id per snapshot surface: no budget to run out of
+            plane[lid, 0], plane[lid, 1], plane[lid, 2] = pplane[k, 0], pplane[k, 1], pplane[k, 2]
+            owner[lid] = o
             for c in range(3):
-                rgb[c] = np.uint8(color[lid, c])
+                rgb[c] = np.uint8(min(surf_color[sidx, c] * daylight, 255.0))
             fill_surface(
                 ids,
                 albedo,
@@ -537,7 +527,7 @@ def render_frame(
                             seen += 1
         ped_total[o] = total
         ped_seen[o] = seen
-    return next_id
+    return first_object_id + surf_color.shape[0]
 
 
 @njit(cache=True)

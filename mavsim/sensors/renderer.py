@@ -31,7 +31,6 @@ from mavsim.sensors.snapshot import Snapshot, SnapshotBuilder
 from mavsim.world.road import TABLE_STEP_M
 from mavsim.world.world import CameraPose, World
 
-MAX_IDS = 256
 ID_SKY, ID_TERRAIN, ID_SHOULDER, ID_ROAD, ID_PAINT = 0, 1, 2, 3, 4
 FIRST_OBJECT_ID = 8
 NOISE_KEYS = 4096
@@ -78,7 +77,7 @@ class Frame:
 
     image: np.ndarray  # (H, W, 3) uint8 RGB
     depth_m: np.ndarray  # (H, W) float32 Euclidean depth; sky = SKY_DEPTH_M
-    surface_ids: np.ndarray  # (H, W) uint8 surface id (debugging, segmentation)
+    surface_ids: np.ndarray  # (H, W) uint16 surface id: 0 sky, 1-4 ground, 8+ snapshot surfaces
     pedestrians: PedestrianTruth
     blur_px: float
     pose: CameraPose
@@ -190,8 +189,9 @@ class Renderer:
         base_ids, base_albedo, ground_depth, ground_t, ground_plane = self._ground_static(
             rot, pose.z_m
         )
-        plane = np.zeros((MAX_IDS, 3))
-        color = np.zeros((MAX_IDS, 3))
+        n_ids = FIRST_OBJECT_ID + snap.surf_color.shape[0]
+        plane = np.zeros((n_ids, 3))
+        color = np.zeros((FIRST_OBJECT_ID, 3))
         for i, rgb in (
             (ID_TERRAIN, TERRAIN_RGB),
             (ID_SHOULDER, SHOULDER_RGB),
@@ -201,14 +201,14 @@ class Renderer:
             plane[i] = ground_plane
             color[i] = np.minimum(rgb * self.daylight, 255.0)
         color[ID_SKY] = np.minimum(SKY_RGB * self.daylight, 255.0)
-        owner = np.full(MAX_IDS, -1, np.int64)
+        owner = np.full(n_ids, -1, np.int64)
         g_verts, g_start, g_ids = self._ground(rot, origin, pose)
         rect = snap.obj_rect
         active = (rect[:, 1] > pose.s_m - 30.0) & (rect[:, 0] < pose.s_m + self.cam.max_range_m)
         if exclude_vehicle is not None:
             active &= snap.obj_vehicle != exclude_vehicle
         h, w = self.height, self.width
-        ids = np.empty((h, w), np.uint8)
+        ids = np.empty((h, w), np.uint16 if n_ids <= 65535 else np.uint32)
         depth = np.empty((h, w), np.float32)
         image = np.empty((h, w, 3), np.uint8)
         n_obj = rect.shape[0]
