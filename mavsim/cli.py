@@ -26,6 +26,14 @@ from rich.text import Text
 
 from mavsim import __version__
 from mavsim.bench import bench_app
+from mavsim.bench_selection import bench_selection_command
+from mavsim.bench_transport import bench_transport_command
+from mavsim.channel_cli import channel_command
+from mavsim.detector_cli import (
+    bench_detector_command,
+    eval_detector_command,
+    train_detector_command,
+)
 from mavsim.errors import UserError
 from mavsim.render_cli import gallery_command, render_command
 from mavsim.runner import run_command
@@ -38,6 +46,7 @@ from mavsim.scene import (
 )
 from mavsim.scene.fields import FieldRow, schema_sections
 from mavsim.scene.loader import REPO_SCENES_DIR
+from mavsim.select_cli import select_command
 
 EXIT_USER_ERROR = 2
 EXIT_INTERNAL_ERROR = 1
@@ -204,6 +213,13 @@ app.add_typer(bench_app, name="bench")
 app.command("render")(render_command)
 app.command("gallery")(gallery_command)
 app.command("run")(run_command)
+app.command("train-detector")(train_detector_command)
+app.command("eval-detector")(eval_detector_command)
+bench_app.command("detector")(bench_detector_command)
+app.command("select")(select_command)
+app.command("channel")(channel_command)
+bench_app.command("transport")(bench_transport_command)
+bench_app.command("selection")(bench_selection_command)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import truncnorm
 
 from mavsim.scene.schema import SpeedDistribution
 
@@ -42,6 +41,8 @@ def sample_speeds_mps(rng: np.random.Generator, spec: SpeedDistribution, n: int)
     lo, hi = spec.min_mps, spec.max_mps
     if spec.std_mps == 0 or lo == hi:
         return np.full(n, float(np.clip(spec.mean_mps, lo, hi)))
+    from scipy.stats import truncnorm  # imported here: scipy.stats costs ~1 s at CLI start-up
+
     a = (lo - spec.mean_mps) / spec.std_mps
     b = (hi - spec.mean_mps) / spec.std_mps
     v = truncnorm.rvs(a, b, loc=spec.mean_mps, scale=spec.std_mps, size=n, random_state=rng)
@@ -52,6 +53,8 @@ def truncnorm_mean_mps(spec: SpeedDistribution) -> float:
     """Analytical mean of the truncated speed distribution in m/s."""
     if spec.std_mps == 0 or spec.min_mps == spec.max_mps:
         return float(np.clip(spec.mean_mps, spec.min_mps, spec.max_mps))
+    from scipy.stats import truncnorm
+
     a = (spec.min_mps - spec.mean_mps) / spec.std_mps
     b = (spec.max_mps - spec.mean_mps) / spec.std_mps
     return float(truncnorm.mean(a, b, loc=spec.mean_mps, scale=spec.std_mps))

@@ -1,0 +1,173 @@
+"""``mavsim train-detector``, ``mavsim eval-detector`` and ``mavsim bench detector``."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from mavsim.errors import UserError
+
+# agents (and torch) are imported inside the commands: `mavsim scene ...` stays fast.
+# The default weights path, kept in step with agents.perception.centernet.WEIGHTS_PATH:
+WEIGHTS_PATH = (
+    Path(__file__).resolve().parents[1] / "agents" / "perception" / "weights" / "tiny_centernet.pt"
+)
+
+DEFAULT_EVAL_SEEDS = "0-11"
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"`` or ``"1,5,7"`` or ``"0-4,10"`` -> sorted unique seeds."""
+    seeds: set[int] = set()
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = (int(v) for v in part.split("-", 1))
+                if b < a or b - a > 100_000:
+                    raise ValueError
+                seeds.update(range(a, b + 1))
+            elif part:
+                seeds.add(int(part))
+    except ValueError:
+        raise UserError(
+            f"--seeds {text!r}: expected e.g. 0-9 or 1,5,7 (non-negative integers)"
+        ) from None
+    if not seeds or min(seeds) < 0:
+        raise UserError(f"--seeds {text!r}: give at least one non-negative seed")
+    return sorted(seeds)
+
+
+def _detector(weights: Path, threshold: float):
+    from agents.perception import TinyCenterNetDetector
+
+    try:
+        return TinyCenterNetDetector(weights, score_threshold=threshold)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def train_detector_command(
+    out: Annotated[
+        Path, typer.Option(help="Weights file to write (MODEL_CARD.md goes next to it).")
+    ] = WEIGHTS_PATH,
+    seed: Annotated[int, typer.Option(min=0, help="Training seed.")] = 0,
+    steps: Annotated[int, typer.Option(min=1, max=1_000_000, help="Optimiser steps.")] = 3000,
+    time_budget_s: Annotated[
+        float, typer.Option(min=1.0, help="Stop early after this many seconds.")
+    ] = 1700.0,
+    eval_seeds: Annotated[
+        str, typer.Option(help="Held-out seeds for the model card.")
+    ] = DEFAULT_EVAL_SEEDS,
+    views: Annotated[int, typer.Option(min=1, max=200, help="Views per evaluation scene.")] = 10,
+) -> None:
+    """Train the built-in detector from scratch on mavsim renders; evaluate; write the card."""
+    from agents.perception.card import eval_table, write_model_card
+    from agents.perception.centernet import save_model
+    from agents.perception.evaluate import evaluate_detector
+    from agents.perception.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        seed=seed,
+        steps=steps,
+        time_budget_s=time_budget_s,
+        threads=max(1, min(2, os.cpu_count() or 1)),
+    )
+    con = Console(stderr=True)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("loss {task.fields[loss]:.3f}"),
+        TimeRemainingColumn(),
+        console=con,
+    ) as progress:
+        task = progress.add_task("training", total=steps, loss=float("nan"))
+        model, info = train(
+            cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
+        )
+    save_model(model, out)
+    detector = _detector(out, 0.35)
+    report = evaluate_detector(detector, parse_seeds(eval_seeds), views)
+    write_model_card(out, info, report, parse_seeds(eval_seeds), views, detector.score_threshold)
+    con.print(eval_table(report))
+    typer.echo(
+        f"wrote {out}, {out.with_name('MODEL_CARD.md')} "
+        f"({info['steps_done']} steps, {info['train_s']} s)"
+    )
+
+
+def eval_detector_command(
+    seeds: Annotated[
+        str, typer.Option(help="Held-out scene seeds, e.g. 0-11.")
+    ] = DEFAULT_EVAL_SEEDS,
+    views: Annotated[int, typer.Option(min=1, max=200, help="Views per scene.")] = 10,
+    weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
+    threshold: Annotated[
+        float, typer.Option(min=0.0, max=1.0, help="Operating score threshold.")
+    ] = 0.35,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """AP@0.5, precision, recall, F1 and mean IoU by fog and distance on held-out seeds."""
+    from agents.perception.card import eval_table
+    from agents.perception.evaluate import evaluate_detector
+
+    report = evaluate_detector(_detector(weights, threshold), parse_seeds(seeds), views)
+    if as_json:
+        print(json.dumps(report))
+    else:
+        Console().print(eval_table(report))
+
+
+def bench_detector_command(
+    batch: Annotated[int, typer.Option(min=1, max=256, help="Batch size.")] = 11,
+    repeats: Annotated[int, typer.Option(min=1, max=10_000, help="Timed batches.")] = 30,
+    weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available."""
+    import torch
+
+    from agents.perception.data import frames_for_seed
+
+    threads = os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    det = _detector(weights, 0.35)
+    frames = frames_for_seed(0, 100.0, batch, False)
+    imgs = np.stack([f.image for f in frames])
+    for _ in range(3):
+        det.detect(imgs)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        det.detect(imgs)
+    batched = repeats * batch / (time.perf_counter() - t0)
+    lat = []
+    for k in range(max(10, repeats)):
+        t = time.perf_counter()
+        det.detect(imgs[k % batch])
+        lat.append(time.perf_counter() - t)
+    result = {
+        "benchmark": "detector",
+        "frames_per_s": round(batched, 1),
+        "batch": batch,
+        "latency_ms_p50": round(1e3 * float(np.percentile(lat, 50)), 2),
+        "latency_ms_p99": round(1e3 * float(np.percentile(lat, 99)), 2),
+        "threads": threads,
+        "resolution_px": list(imgs.shape[2:0:-1]),
+    }
+    if as_json:
+        print(json.dumps(result))
+    else:
+        Console().print(
+            f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] batched (batch {batch}, "
+            f"{threads} threads); single image p50 {result['latency_ms_p50']} ms, "
+            f"p99 {result['latency_ms_p99']} ms"
+        )

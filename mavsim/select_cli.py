@@ -1,0 +1,105 @@
+"""``mavsim select``: choose M of N helpers for one instance (JSON file or scene).
+
+A composition-root module: it wires ``agents.selection`` to the scene loader and the world.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from agents.selection import SOLVER_NAMES, SelectionError, SelectionProblem, solve
+from agents.selection.from_world import problem_from_world
+from mavsim.errors import UserError
+from mavsim.scene import DEFAULT_SCENE, load_scene
+from mavsim.seeding import rng_for
+from mavsim.world import World
+
+MAX_INSTANCE_BYTES = 64 * 1024 * 1024
+
+
+def load_instance(path: Path) -> SelectionProblem:
+    """Read and validate a JSON instance; every problem is a ``UserError`` naming the file."""
+    try:
+        if path.stat().st_size > MAX_INSTANCE_BYTES:
+            raise UserError(f"{path}: larger than {MAX_INSTANCE_BYTES // 2**20} MiB")
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read the file ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    try:
+        return SelectionProblem.from_dict(data)
+    except SelectionError as exc:
+        raise UserError(f"{path}: {exc}") from None
+
+
+def _scene_instance(
+    scene: str, seed: int | None, objective: str | None, cardinality: str | None
+) -> tuple[SelectionProblem, int]:
+    sc = load_scene(scene, {"seed": seed} if seed is not None else None)
+    try:
+        problem = problem_from_world(
+            World.from_scene(sc),
+            objective=objective or "normalized",
+            cardinality=cardinality or "at_most",
+        )
+    except SelectionError as exc:
+        raise UserError(f"{scene}: {exc}") from None
+    return problem, sc.seed
+
+
+def select_command(
+    instance: Annotated[
+        Path | None, typer.Option(help="JSON instance (keys x, x0, R, v, camera, M, ...).")
+    ] = None,
+    scene: Annotated[
+        str | None, typer.Option(help="Build the instance from a scene (name or file).")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Scene seed (and the random solver's).")] = None,
+    solver: Annotated[str, typer.Option(help=f"One of: {', '.join(SOLVER_NAMES)}.")] = "exact",
+    objective: Annotated[
+        str | None, typer.Option(help="Override: paper, normalized, coverage.")
+    ] = None,
+    cardinality: Annotated[str | None, typer.Option(help="Override: at_most, exactly.")] = None,
+    horizon: Annotated[str, typer.Option(help="interval (time-averaged) or snapshot (t0).")] = (
+        "interval"
+    ),
+    json_: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Select helpers for one instance and print the selection, objective and bound."""
+    if (instance is None) == (scene is None):
+        if instance is None:
+            scene = DEFAULT_SCENE
+        else:
+            raise UserError("give either --instance FILE.json or --scene FILE, not both")
+    if instance is not None:
+        problem, rng_seed = load_instance(instance), seed or 0
+        changes = {k: v for k, v in (("objective", objective), ("cardinality", cardinality)) if v}
+        if changes:
+            try:
+                problem = problem.with_(**changes)
+            except SelectionError as exc:
+                raise UserError(f"{instance}: {exc}") from None
+    else:
+        assert scene is not None
+        problem, rng_seed = _scene_instance(scene, seed, objective, cardinality)
+    try:
+        result = solve(problem, solver, rng=rng_for(rng_seed, "policy"), horizon=horizon)
+    except SelectionError as exc:
+        raise UserError(str(exc)) from None
+    out: dict[str, Any] = result.to_json()
+    if json_:
+        typer.echo(json.dumps(out))
+        return
+    bound = out["lower_bound"] if result.sense == "min" else out["upper_bound"]
+    typer.echo(
+        f"{result.solver} on {problem.objective} ({problem.cardinality} M = {problem.M}, "
+        f"N = {problem.n}): selected {list(result.selected)}  objective {out['objective']}  "
+        f"bound {bound}  status {result.status}  {out['time_ms']} ms"
+    )

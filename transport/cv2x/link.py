@@ -1,0 +1,174 @@
+"""The link model: per-cause error probabilities and the PDR of arrays of links."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property, lru_cache
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from transport.cv2x.bler import propagation_error
+from transport.cv2x.collision import collision_table
+from transport.cv2x.paper import available_rbs, paper_collision_error
+from transport.cv2x.params import Cv2xParams
+from transport.cv2x.pathloss import generic_pathloss_db, winner_b1_pathloss_db
+from transport.cv2x.sensing import half_duplex_error, sensing_error
+from transport.units import noise_power_dbm
+
+CAUSES: tuple[str, ...] = ("half_duplex", "sensing", "propagation", "collision")
+"""Loss causes in the order they are attributed (Gonzalez-Martin eq. 6)."""
+PAPER_CAUSE = "collision_and_sensing"
+"""The single cause of the paper's combination ``delta_Er = delta_COL * delta_SEN``."""
+FIXED_CAUSE = "fixed"
+"""The cause reported by ``FixedPdrLinkModel``."""
+
+_PRO_TABLE_MIN_DBM = -160.0
+_PRO_TABLE_MAX_DBM = 40.0
+_PRO_TABLE_STEP_DB = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class LinkErrors:
+    """Conditional per-cause probabilities (each given the earlier causes did not happen).
+
+    Attributes:
+        distance_m, pathloss_db: the geometry evaluated.
+        delta_hd, delta_sen, delta_pro, delta_col: per-cause probabilities.
+        delta_er: the paper's ``delta_COL * delta_SEN``.
+        pdr: packet delivery ratio under the model's combination.
+        combination: "independent" or "paper".
+    """
+
+    distance_m: NDArray[np.float64]
+    pathloss_db: NDArray[np.float64]
+    delta_hd: NDArray[np.float64]
+    delta_sen: NDArray[np.float64]
+    delta_pro: NDArray[np.float64]
+    delta_col: NDArray[np.float64]
+    delta_er: NDArray[np.float64]
+    pdr: NDArray[np.float64]
+    combination: str
+
+    def loss_shares(self) -> dict[str, NDArray[np.float64]]:
+        """Unconditional probability that a packet is lost to each cause; they sum to 1 - PDR."""
+        if self.combination == "paper":
+            return {PAPER_CAUSE: self.delta_er}
+        if self.combination == "fixed":
+            return {FIXED_CAUSE: 1.0 - self.pdr}
+        alive = np.ones_like(self.pdr)
+        shares: dict[str, NDArray[np.float64]] = {}
+        for cause, delta in zip(CAUSES, self._deltas(), strict=True):
+            shares[cause] = alive * delta
+            alive = alive * (1.0 - delta)
+        return shares
+
+    def _deltas(self) -> tuple[NDArray[np.float64], ...]:
+        return (self.delta_hd, self.delta_sen, self.delta_pro, self.delta_col)
+
+
+@lru_cache(maxsize=32)
+def _propagation_table(p: Cv2xParams) -> NDArray[np.float64]:
+    grid = np.arange(_PRO_TABLE_MIN_DBM, _PRO_TABLE_MAX_DBM + 1e-9, _PRO_TABLE_STEP_DB)
+    noise = noise_power_dbm(p.bandwidth_hz * p.packet_rbs / p.total_rbs, p.noise_figure_db)
+    return propagation_error(
+        grid, noise, p.sensing_threshold_dbm, p.shadowing_sigma_db, p.bler_coding
+    )
+
+
+class LinkModel:
+    """Evaluates the C-V2X sidelink error model for arrays of links (vectorised numpy)."""
+
+    def __init__(self, params: Cv2xParams | None = None) -> None:
+        self.params = params or Cv2xParams()
+
+    @cached_property
+    def _pro_grid(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        table = _propagation_table(self.params)
+        grid = _PRO_TABLE_MIN_DBM + _PRO_TABLE_STEP_DB * np.arange(table.size)
+        return grid, table
+
+    def pathloss_db(self, distance_m: ArrayLike) -> NDArray[np.float64]:
+        """Mean path loss of the configured model."""
+        p = self.params
+        if p.pathloss_model == "generic":
+            return generic_pathloss_db(distance_m, p.pathloss_exponent, p.pathloss_l0_db)
+        return winner_b1_pathloss_db(distance_m, p.carrier_hz, p.tx_height_m, p.rx_height_m)
+
+    def collision(
+        self, distance_m: NDArray[np.float64], n_transmitters: ArrayLike, cbr: ArrayLike
+    ) -> NDArray[np.float64]:
+        """delta_COL of the configured collision model."""
+        p = self.params
+        if p.collision_model == "paper":
+            w_t = available_rbs(p.selection_window_subframes, p.subchannels, cbr)
+            return np.broadcast_to(paper_collision_error(w_t, n_transmitters), distance_m.shape)
+        curve = collision_table(p)
+        return np.interp(distance_m, curve.distance_m, curve.collision)
+
+    def evaluate(
+        self,
+        distance_m: ArrayLike,
+        tx_power_dbm: ArrayLike | None = None,
+        n_transmitters: ArrayLike = 1,
+        cbr: ArrayLike | None = None,
+        shadowing_db: ArrayLike = 0.0,
+    ) -> LinkErrors:
+        """Per-cause probabilities and PDR for each link (all arguments broadcast).
+
+        Args:
+            distance_m: Tx-Rx distances.
+            tx_power_dbm: transmit powers (default: the parameters').
+            n_transmitters: M of the paper's collision formula.
+            cbr: channel busy ratio of the paper's ``w_T`` (default: the parameters').
+            shadowing_db: a realised shadowing SH inside delta_SEN as the paper writes it.
+        """
+        p = self.params
+        pt = p.tx_power_dbm if tx_power_dbm is None else tx_power_dbm
+        d, pt_arr, sh = np.broadcast_arrays(
+            np.abs(np.asarray(distance_m, dtype=np.float64)),
+            np.asarray(pt, dtype=np.float64),
+            np.asarray(shadowing_db, dtype=np.float64),
+        )
+        pl = self.pathloss_db(d)
+        d_sen = sensing_error(
+            pt_arr,
+            pl,
+            p.sensing_threshold_dbm,
+            p.shadowing_sigma_db,
+            sh,
+            p.erf_method,
+            p.taylor_terms,
+        )
+        grid, table = self._pro_grid
+        d_pro = np.interp(pt_arr - pl - sh, grid, table)
+        d_hd = np.broadcast_to(half_duplex_error(p.packet_rate_hz), d.shape)
+        d_col = self.collision(d, n_transmitters, p.channel_busy_ratio if cbr is None else cbr)
+        d_er = d_col * d_sen
+        if p.combination == "paper":
+            pdr = 1.0 - d_er
+        else:
+            pdr = (1.0 - d_hd) * (1.0 - d_sen) * (1.0 - d_pro) * (1.0 - d_col)
+        return LinkErrors(d, pl, d_hd, d_sen, d_pro, d_col, d_er, pdr, p.combination)
+
+
+class FixedPdrLinkModel:
+    """A link with the same PDR everywhere (tests, ideal-channel runs: ``pdr=1`` loses nothing)."""
+
+    def __init__(self, pdr: float) -> None:
+        if not 0.0 <= pdr <= 1.0:
+            raise ValueError(f"pdr must be in [0, 1], not {pdr}")
+        self.pdr = pdr
+
+    def evaluate(
+        self,
+        distance_m: ArrayLike,
+        tx_power_dbm: ArrayLike | None = None,
+        n_transmitters: ArrayLike = 1,
+        cbr: ArrayLike | None = None,
+        shadowing_db: ArrayLike = 0.0,
+    ) -> LinkErrors:
+        """Errors with every cause 0 and PDR ``pdr`` (arguments other than distance ignored)."""
+        d = np.abs(np.asarray(distance_m, dtype=np.float64))
+        zero = np.zeros_like(d)
+        return LinkErrors(d, zero, zero, zero, zero, zero, zero, np.full_like(d, self.pdr), "fixed")

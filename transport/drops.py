@@ -1,0 +1,49 @@
+"""Counter-based drop draws: a uniform in [0, 1) that is a pure function of its keys.
+
+``u = mix(seed, step, sender, receiver, seq, packet_index)`` with the splitmix64 finaliser;
+agent names hash to 64 bits with BLAKE2b. No global RNG, no state: any process that knows the
+keys draws the same number.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+_MASK = np.uint64(0xFFFFFFFFFFFFFFFF)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def name_hash(name: str | int) -> int:
+    """A stable 64-bit id of an agent name (ints pass through)."""
+    if isinstance(name, int):
+        return name & 0xFFFFFFFFFFFFFFFF
+    return int.from_bytes(hashlib.blake2b(name.encode(), digest_size=8).digest(), "little")
+
+
+def _splitmix(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    x = x + _GOLDEN
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def drop_uniform(
+    seed: int,
+    step: ArrayLike,
+    sender: str | int,
+    receiver: str | int,
+    seq: ArrayLike,
+    packet_index: ArrayLike,
+) -> NDArray[np.float64]:
+    """Uniform draws in [0, 1), one per broadcast element of (step, seq, packet_index)."""
+    keys = [np.asarray(k, dtype=np.int64).astype(np.uint64) for k in (step, seq, packet_index)]
+    shape = np.broadcast_shapes(*(k.shape for k in keys))
+    h = np.full(shape, np.uint64(seed & 0xFFFFFFFFFFFFFFFF), dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        h = _splitmix(h)
+        for k in (np.uint64(name_hash(sender)), np.uint64(name_hash(receiver)), *keys):
+            h = _splitmix(h ^ k)
+    return (h >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
