@@ -1,0 +1,86 @@
+"""The model card written next to trained weights: data recipe, settings, evaluation table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from agents.perception.data import (
+    TRAIN_FOGS,
+    TRAIN_MIN_HEIGHT_PX,
+    TRAIN_MIN_TRANSMISSION,
+    TRAIN_SEED_BASE,
+    VISIBLE_MIN,
+)
+
+
+def eval_table(report: dict) -> str:
+    """Markdown table: AP@0.5 overall / within 60 m / per band, precision, recall, F1, IoU."""
+    bands = list(next(iter(report.values()))["by_distance"])
+    head = (
+        "| fog | AP50 | AP50 <= 60 m | "
+        + " | ".join(f"AP50 {b} m" for b in bands)
+        + " | precision | recall | F1 | mean IoU | GT |"
+    )
+    sep = "|" + "---|" * (8 + len(bands))
+    rows = [head, sep]
+    for name, r in report.items():
+        cells = [name, f"{r['ap50']:.3f}", f"{r['within_60m']['ap50']:.3f}"]
+        cells += [f"{r['by_distance'][b]['ap50']:.3f}" for b in bands]
+        cells += [
+            f"{r['precision']:.3f}",
+            f"{r['recall']:.3f}",
+            f"{r['f1']:.3f}",
+            f"{r['mean_iou']:.3f}",
+            str(r["n_gt"]),
+        ]
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def write_model_card(
+    path: Path, train_info: dict, report: dict, eval_seeds: list[int], views: int, threshold: float
+) -> None:
+    """Write MODEL_CARD.md and the raw numbers (JSON) next to the weights."""
+    cfg = train_info["config"]
+    fogs = ", ".join("clear" if f is None else f"{f:g} m" for f in TRAIN_FOGS)
+    text = f"""# TinyCenterNet pedestrian detector (mavsim)
+
+Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Regenerate with
+`mavsim train-detector --seed {cfg["seed"]} --out {path.name}`.
+
+## Model
+CenterNet-style, from scratch: a two-scale conv backbone (strides 4 and 8, widths 12/24/48,
+BatchNorm + ReLU), fused at stride 4; one head with a pedestrian heatmap, log box size and
+centre offset. Decoding: 3x3 peak picking, top 64, score threshold {threshold}, NMS IoU 0.5.
+
+## Data recipe
+Online renders of random `foggy_highway` variants (road straight / curved / winding, 2-4
+lanes, 4-30 vehicles/km/lane, 12-40 pedestrians 3-200 m ahead, 20-160 distractors/km,
+airlight 0.65-0.9, daylight 0.6-1.2, exposure 0-12 ms, noise 0.5-4 DN), fog drawn from
+[{fogs}]; 12 views per scene (random agents and times), random horizontal flips. Scene seeds
+start at {TRAIN_SEED_BASE}; evaluation seeds are below it (held out). Positives: pedestrians with
+visible fraction >= {VISIBLE_MIN}, at least {TRAIN_MIN_HEIGHT_PX:g} px tall and fog transmission
+>= {TRAIN_MIN_TRANSMISSION}; other partly visible pedestrians are ignored in the loss.
+
+## Training
+AdamW, lr {cfg["lr"]} cosine, weight decay {cfg["weight_decay"]}, batch {cfg["batch"]},
+{train_info["steps_done"]} steps ({train_info["frames_seen"]} frames) in {train_info["train_s"]} s
+on {cfg["threads"]} CPU threads; CenterNet focal loss + {cfg["size_weight"]} x L1 log size +
+{cfg["offset_weight"]} x L1 offset. Seed {cfg["seed"]}.
+
+## Evaluation
+Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition.
+Ground truth: pedestrians with visible fraction >= {VISIBLE_MIN} inside the image (however far
+or fogged); COCO 101-point AP at IoU 0.5; precision / recall / F1 / mean IoU at the operating
+threshold.
+
+{eval_table(report)}
+"""
+    path.with_name("MODEL_CARD.md").write_text(text)
+    path.with_name(path.stem + "_eval.json").write_text(
+        json.dumps(
+            {"train": {k: v for k, v in train_info.items() if k != "history"}, "eval": report},
+            indent=1,
+        )
+    )

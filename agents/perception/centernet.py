@@ -1,0 +1,160 @@
+"""A tiny CenterNet-style pedestrian detector in torch: heatmap + box size + offset at stride 4."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from agents.perception.detector import Detections, Detector, nms_xyxy
+
+STRIDE = 4
+DEFAULT_WIDTHS = (12, 24, 48)
+TOP_K = 64
+WEIGHTS_PATH = Path(__file__).resolve().parent / "weights" / "tiny_centernet.pt"
+
+
+def _cbr(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class TinyCenterNet(nn.Module):
+    """Two-scale backbone (strides 4 and 8), fused at stride 4, one 5-channel head.
+
+    Output channels: 0 heatmap logit, 1-2 log box width/height (in stride cells), 3-4 centre
+    offset within the cell. Input: float images in [0, 1], (B, 3, H, W), H and W multiples of 8.
+    """
+
+    def __init__(self, widths: tuple[int, int, int] = DEFAULT_WIDTHS) -> None:
+        super().__init__()
+        a, b, c = widths
+        self.widths = tuple(widths)
+        self.stage4 = nn.Sequential(_cbr(3, a, 2), _cbr(a, b, 2), _cbr(b, b))
+        self.stage8 = nn.Sequential(_cbr(b, c, 2), _cbr(c, c), _cbr(c, c))
+        self.fuse = _cbr(b + c, b)
+        self.head = nn.Conv2d(b, 5, 1)
+        nn.init.constant_(self.head.bias, 0.0)
+        with torch.no_grad():
+            self.head.bias[0] = -2.19  # prior p = 0.1 for the heatmap (CenterNet)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        f4 = self.stage4(x)
+        f8 = self.stage8(f4)
+        up = F.interpolate(f8, size=f4.shape[-2:], mode="nearest")
+        return self.head(self.fuse(torch.cat([f4, up], 1)))
+
+
+def to_tensor(batch: np.ndarray) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> (B, 3, H', W') float in [0, 1], padded to multiples of 8."""
+    _, h, w, _ = batch.shape
+    x = torch.from_numpy(np.ascontiguousarray(batch)).permute(0, 3, 1, 2).float().div_(255.0)
+    ph, pw = (-h) % 8, (-w) % 8
+    if ph or pw:
+        x = F.pad(x, (0, pw, 0, ph))
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+def decode(
+    out: torch.Tensor, score_threshold: float, nms_iou: float, height: int, width: int
+) -> list[Detections]:
+    """Heatmap peaks (3x3 max) -> top-k boxes above the threshold -> NMS, in input pixels."""
+    heat = torch.sigmoid(out[:, 0])
+    peaks = heat * (F.max_pool2d(heat[:, None], 3, 1, 1)[:, 0] == heat)
+    b, hh, ww = peaks.shape
+    k = min(TOP_K, hh * ww)
+    scores, idx = peaks.reshape(b, -1).topk(k)
+    results = []
+    for i in range(b):
+        keep = scores[i] >= score_threshold
+        if not bool(keep.any()):
+            results.append(Detections.empty())
+            continue
+        sel = idx[i][keep]
+        ys, xs = (sel // ww), (sel % ww)
+        lw = out[i, 1].reshape(-1)[sel].clamp(-3, 6)
+        lh = out[i, 2].reshape(-1)[sel].clamp(-3, 6)
+        ox = out[i, 3].reshape(-1)[sel]
+        oy = out[i, 4].reshape(-1)[sel]
+        cx = (xs.float() + ox) * STRIDE
+        cy = (ys.float() + oy) * STRIDE
+        bw = torch.exp(lw) * STRIDE
+        bh = torch.exp(lh) * STRIDE
+        boxes = torch.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], 1).numpy()
+        boxes[:, [0, 2]] = boxes[:, [0, 2]].clip(0, width - 1)
+        boxes[:, [1, 3]] = boxes[:, [1, 3]].clip(0, height - 1)
+        sc = scores[i][keep].numpy().astype(np.float32)
+        kept = nms_xyxy(boxes, sc, nms_iou)
+        results.append(
+            Detections(boxes[kept].astype(np.float32), sc[kept], np.zeros(kept.size, np.int64))
+        )
+    return results
+
+
+class WeightsError(ValueError):
+    """A weights file that is missing, truncated or does not fit the model."""
+
+
+def load_model(path: str | os.PathLike[str] = WEIGHTS_PATH) -> TinyCenterNet:
+    """Load weights saved by ``save_model`` safely (``torch.load(weights_only=True)``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise WeightsError(
+            f"{p}: detector weights not found; run `mavsim train-detector --out {p}`"
+        )
+    try:
+        blob = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for truncated/corrupt files
+        raise WeightsError(
+            f"{p}: not a readable weights file ({type(exc).__name__}: {exc})"
+        ) from None
+    if not isinstance(blob, dict) or "state_dict" not in blob or "widths" not in blob:
+        raise WeightsError(
+            f"{p}: not a mavsim TinyCenterNet weights file (missing state_dict/widths)"
+        )
+    model = TinyCenterNet(tuple(int(w) for w in blob["widths"]))
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else "shape mismatch"
+        raise WeightsError(
+            f"{p}: weights do not fit TinyCenterNet{model.widths}: {first}"
+        ) from None
+    return model.eval()
+
+
+def save_model(model: TinyCenterNet, path: str | os.PathLike[str]) -> None:
+    """Save widths and state dict (tensors only, loadable with ``weights_only=True``)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"widths": list(model.widths), "state_dict": model.state_dict()}, p)
+
+
+class TinyCenterNetDetector(Detector):
+    """The default detector: ``TinyCenterNet`` with the shipped weights, on the CPU."""
+
+    def __init__(
+        self,
+        weights: str | os.PathLike[str] = WEIGHTS_PATH,
+        score_threshold: float = 0.35,
+        nms_iou: float = 0.5,
+        threads: int | None = None,
+    ) -> None:
+        super().__init__(score_threshold, nms_iou)
+        self.model = load_model(weights).to(memory_format=torch.channels_last)
+        self.threads = threads
+
+    def _detect(self, batch: np.ndarray) -> list[Detections]:
+        if self.threads:
+            torch.set_num_threads(self.threads)
+        _, h, w, _ = batch.shape
+        with torch.inference_mode():
+            out = self.model(to_tensor(batch))
+        return decode(out, self.score_threshold, self.nms_iou, h, w)

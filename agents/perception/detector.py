@@ -1,0 +1,122 @@
+"""The detector interface: a batch of uint8 images in, per image boxes, scores and classes."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+PEDESTRIAN = 0
+CLASS_NAMES: tuple[str, ...] = ("pedestrian",)
+MAX_IMAGE_SIDE_PX = 4096
+
+
+class DetectorInputError(ValueError):
+    """Images of the wrong type or shape; the message says what is allowed."""
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Detections in one image: boxes (n, 4) as x1, y1, x2, y2 in px, scores (n,), classes (n,)."""
+
+    boxes_xyxy_px: np.ndarray
+    scores: np.ndarray
+    classes: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.scores.shape[0])
+
+    @classmethod
+    def empty(cls) -> Detections:
+        return cls(np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64))
+
+
+def as_batch(images: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
+    """Validate and stack images into a (B, H, W, 3) uint8 array.
+
+    Raises:
+        DetectorInputError: wrong dtype, shape, channel count or mixed sizes.
+    """
+    if isinstance(images, np.ndarray):
+        batch = images[None] if images.ndim == 3 else images
+    else:
+        items = list(images)
+        if not items:
+            return np.zeros((0, 1, 1, 3), np.uint8)
+        shapes = {getattr(im, "shape", None) for im in items}
+        if len(shapes) != 1:
+            raise DetectorInputError(
+                f"images in a batch must share one shape, got {sorted(map(str, shapes))}"
+            )
+        batch = np.stack([np.asarray(im) for im in items])
+    if batch.dtype != np.uint8:
+        raise DetectorInputError(f"images must be uint8 RGB, got dtype {batch.dtype}")
+    if batch.ndim != 4 or batch.shape[-1] != 3:
+        raise DetectorInputError(
+            f"images must be (H, W, 3) or (B, H, W, 3) uint8 RGB, got shape {batch.shape}"
+        )
+    if max(batch.shape[1:3]) > MAX_IMAGE_SIDE_PX:
+        raise DetectorInputError(
+            f"image sides must be <= {MAX_IMAGE_SIDE_PX} px, got {batch.shape[1:3]}"
+        )
+    return batch
+
+
+def nms_xyxy(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """Greedy non-maximum suppression; returns kept indices, highest score first."""
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    while order.size:
+        i = int(order[0])
+        keep.append(i)
+        if order.size == 1:
+            break
+        rest = order[1:]
+        iou = box_iou(boxes[i : i + 1], boxes[rest])[0]
+        order = rest[iou <= iou_threshold]
+    return np.asarray(keep, np.int64)
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pairwise IoU of boxes a (n, 4) and b (m, 4) in x1, y1, x2, y2: (n, m)."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+
+
+class Detector(ABC):
+    """Pedestrian detector: ``detect(images)`` -> one ``Detections`` per image.
+
+    Args:
+        score_threshold: operating threshold on scores (0..1).
+        nms_iou: IoU above which lower-scored boxes are suppressed.
+    """
+
+    def __init__(self, score_threshold: float = 0.35, nms_iou: float = 0.5) -> None:
+        if not 0.0 <= score_threshold <= 1.0:
+            raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
+        if not 0.0 < nms_iou <= 1.0:
+            raise ValueError(f"nms_iou must be in (0, 1], got {nms_iou}")
+        self.score_threshold = float(score_threshold)
+        self.nms_iou = float(nms_iou)
+
+    def detect(self, images: np.ndarray | Sequence[np.ndarray]) -> list[Detections]:
+        """Detect pedestrians in a batch (B, H, W, 3) uint8 RGB, or a list of such images."""
+        batch = as_batch(images)
+        if batch.shape[0] == 0:
+            return []
+        return self._detect(batch)
+
+    @abstractmethod
+    def _detect(self, batch: np.ndarray) -> list[Detections]:
+        """Detect in a validated (B, H, W, 3) uint8 batch."""

@@ -1,0 +1,151 @@
+"""COCO-style evaluation of pedestrian detectors on held-out mavsim renders.
+
+Matching: per frame, detections in descending score take the unmatched ground-truth box of
+highest IoU >= 0.5 (true positive); a detection that instead overlaps an ignore box (a partly
+visible pedestrian, or one outside the distance band) by IoU >= 0.5 is ignored; the rest are
+false positives. For a distance band, ground truth outside the band is ignored and false
+positives are binned by the distance their box height implies (``f * 1.72 m / h``). AP@0.5 is
+COCO's 101-point interpolated precision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.perception.data import LabelledFrame
+from agents.perception.detector import Detections, box_iou
+
+IOU_MATCH = 0.5
+MEAN_HEIGHT_M = 1.72
+BANDS_M: dict[str, tuple[float, float]] = {
+    "0-30": (0.0, 30.0),
+    "30-60": (30.0, 60.0),
+    "60-100": (60.0, 100.0),
+    "100+": (100.0, float("inf")),
+}
+
+
+@dataclass
+class _Tally:
+    scores: list[float]
+    tp: list[bool]
+    ious: list[float]
+    n_gt: int = 0
+
+
+def _match_frame(
+    frame: LabelledFrame, det: Detections, lo: float, hi: float, focal_px: float, tally: _Tally
+) -> None:
+    in_band = (frame.distance_m >= lo) & (frame.distance_m < hi)
+    gt = frame.boxes[in_band]
+    ignore = (
+        np.concatenate([frame.ignore, frame.boxes[~in_band]]) if (~in_band).any() else frame.ignore
+    )
+    tally.n_gt += len(gt)
+    order = np.argsort(-det.scores, kind="stable")
+    boxes, scores = det.boxes_xyxy_px[order], det.scores[order]
+    used = np.zeros(len(gt), bool)
+    iou_gt = box_iou(boxes, gt) if len(gt) and len(boxes) else np.zeros((len(boxes), len(gt)))
+    iou_ig = box_iou(boxes, ignore) if len(ignore) and len(boxes) else np.zeros((len(boxes), 0))
+    for k in range(len(boxes)):
+        cand = np.where(used, -1.0, iou_gt[k]) if len(gt) else np.zeros(0)
+        j = int(np.argmax(cand)) if cand.size else -1
+        if j >= 0 and cand[j] >= IOU_MATCH:
+            used[j] = True
+            tally.scores.append(float(scores[k]))
+            tally.tp.append(True)
+            tally.ious.append(float(cand[j]))
+            continue
+        if iou_ig.shape[1] and iou_ig[k].max() >= IOU_MATCH:
+            continue
+        h = max(float(boxes[k, 3] - boxes[k, 1]), 1.0)
+        d_est = focal_px * MEAN_HEIGHT_M / h
+        if lo <= d_est < hi:
+            tally.scores.append(float(scores[k]))
+            tally.tp.append(False)
+            tally.ious.append(0.0)
+
+
+def _summarise(t: _Tally, threshold: float) -> dict[str, float | int]:
+    scores = np.asarray(t.scores)
+    tp = np.asarray(t.tp, bool)
+    ious = np.asarray(t.ious)
+    order = np.argsort(-scores, kind="stable")
+    tp_c = np.cumsum(tp[order])
+    fp_c = np.cumsum(~tp[order])
+    if t.n_gt == 0:
+        ap = float("nan")
+    else:
+        recall = tp_c / t.n_gt
+        precision = tp_c / np.maximum(tp_c + fp_c, 1)
+        prec_env = np.maximum.accumulate(precision[::-1])[::-1] if precision.size else precision
+        ap = 0.0
+        for r in np.linspace(0, 1, 101):
+            k = np.searchsorted(recall, r, side="left")
+            ap += prec_env[k] if k < prec_env.size else 0.0
+        ap /= 101
+    op = scores >= threshold
+    n_tp, n_fp = int(tp[op].sum()), int((~tp[op]).sum())
+    precision_op = n_tp / max(n_tp + n_fp, 1)
+    recall_op = n_tp / t.n_gt if t.n_gt else float("nan")
+    f1 = (
+        2 * precision_op * recall_op / (precision_op + recall_op)
+        if t.n_gt and (precision_op + recall_op) > 0
+        else 0.0
+    )
+    mean_iou = float(ious[op & tp].mean()) if (op & tp).any() else 0.0
+    return {
+        "ap50": round(ap, 4),
+        "precision": round(precision_op, 4),
+        "recall": round(recall_op, 4),
+        "f1": round(f1, 4),
+        "mean_iou": round(mean_iou, 4),
+        "n_gt": t.n_gt,
+        "tp": n_tp,
+        "fp": n_fp,
+    }
+
+
+def evaluate(
+    frames: list[LabelledFrame], detections: list[Detections], threshold: float, focal_px: float
+) -> dict:
+    """Overall, within-60 m and per-distance-band metrics for one set of frames."""
+
+    def run(lo: float, hi: float) -> dict:
+        tally = _Tally([], [], [])
+        for f, d in zip(frames, detections, strict=True):
+            _match_frame(f, d, lo, hi, focal_px, tally)
+        return _summarise(tally, threshold)
+
+    out = run(0.0, float("inf"))
+    out["within_60m"] = run(0.0, 60.0)
+    out["by_distance"] = {name: run(lo, hi) for name, (lo, hi) in BANDS_M.items()}
+    return out
+
+
+def evaluate_detector(
+    detector,
+    seeds: list[int],
+    views: int = 10,
+    batch: int = 11,
+    fogs: dict[str, float | None] | None = None,
+) -> dict:
+    """Evaluate ``detector`` per fog condition (``EVAL_FOGS``) on held-out scene seeds."""
+    from agents.perception.data import EVAL_FOGS, evaluation_set
+    from mavsim.scene import parse_scene
+
+    focal_px = parse_scene({}).camera.focal_px
+    report = {}
+    for name, mor in (fogs or EVAL_FOGS).items():
+        frames = evaluation_set(seeds, mor, views)
+        dets: list[Detections] = []
+        for i in range(0, len(frames), batch):
+            dets += detector.detect(np.stack([f.image for f in frames[i : i + batch]]))
+        report[name] = {
+            "fog_mor_m": mor,
+            "frames": len(frames),
+            **evaluate(frames, dets, detector.score_threshold, focal_px),
+        }
+    return report
