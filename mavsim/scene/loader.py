@@ -245,7 +245,11 @@ def _yaml_message(exc: yaml.YAMLError) -> str:
 
 def _parse_yaml(text: str, source: str) -> Any:
     try:
-        return yaml.load(text, Loader=_SceneYamlLoader)  # a SafeLoader subclass
+        loader = _SceneYamlLoader(text)  # a SafeLoader subclass: plain YAML, no tags run code
+        try:
+            return loader.get_single_data()
+        finally:
+            loader.dispose()
     except yaml.YAMLError as exc:
         raise SceneError(f"{source}: {_yaml_message(exc)}") from None
     except RecursionError:
