@@ -25,7 +25,9 @@ from rich.table import Table
 from rich.text import Text
 
 from mavsim import __version__
+from mavsim.allocate_cli import allocate_command
 from mavsim.bench import bench_app
+from mavsim.bench_allocation import bench_allocation_command
 from mavsim.bench_selection import bench_selection_command
 from mavsim.bench_transport import bench_transport_command
 from mavsim.channel_cli import channel_command
@@ -219,6 +221,8 @@ bench_app.command("detector")(bench_detector_command)
 app.command("select")(select_command)
 app.command("channel")(channel_command)
 bench_app.command("transport")(bench_transport_command)
+app.command("allocate")(allocate_command)
+bench_app.command("allocation")(bench_allocation_command)
 bench_app.command("selection")(bench_selection_command)
 
 

@@ -109,13 +109,15 @@ def frames_for_seed(
     world = World.from_scene(scene)
     renderer = Renderer(world, rng_for(scene.seed, "render"))
     agents = [0, *(int(v) for v in world.volunteers)]
-    out = []
-    times = np.sort(rng.uniform(0.0, scene.cp.interval_s, max(1, views // 4)))
-    for k in range(views):  # a few time steps, several agents each: snapshots are shared
-        vehicle = int(rng.choice(agents))
-        t = float(times[k * len(times) // views])
-        out.append(label_frame(renderer.render_vehicle(vehicle, t), fog_mor_m, train))
-    return out
+    # distinct (time, agent) views, a few agents per time step so that snapshots are shared
+    n_times = max(1, -(-views // len(agents)), views // 4)
+    times = np.sort(rng.uniform(0.0, scene.cp.interval_s, n_times))
+    pairs = [(t, a) for t in times for a in rng.permutation(agents)]
+    picks = sorted(rng.choice(len(pairs), size=min(views, len(pairs)), replace=False))
+    return [
+        label_frame(renderer.render_vehicle(int(pairs[k][1]), float(pairs[k][0])), fog_mor_m, train)
+        for k in picks
+    ]
 
 
 def training_stream(seed: int, views_per_scene: int = 12) -> Iterator[LabelledFrame]:

@@ -1,0 +1,73 @@
+"""``mavsim allocate``: resource blocks and transmit power for the selected helpers (issue 6).
+
+A composition-root module: it wires ``agents.allocation`` to the command line.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from agents.allocation import SOLVER_NAMES, AllocationError, AllocationProblem, solve
+from mavsim.errors import UserError
+from mavsim.seeding import rng_for
+
+MAX_INSTANCE_BYTES = 16 * 1024 * 1024
+
+
+def load_allocation_instance(path: Path) -> AllocationProblem:
+    """Read and validate a JSON instance; every problem is a one-line ``UserError``."""
+    try:
+        if path.stat().st_size > MAX_INSTANCE_BYTES:
+            raise UserError(f"{path}: larger than {MAX_INSTANCE_BYTES // 2**20} MiB")
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read the file ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    try:
+        return AllocationProblem.from_dict(data)
+    except AllocationError as exc:
+        raise UserError(f"{path}: {exc}") from None
+
+
+def allocate_command(
+    instance: Annotated[
+        Path,
+        typer.Option(
+            help="JSON instance: distances_m, P_T_mw, w_T, p_min_dbm, p_max_dbm, w_min, R_ch, "
+            "channel {path_loss, sigma_db, P_SEN_dbm, CBR, W_subCh, theta, combination}."
+        ),
+    ],
+    solver: Annotated[str, typer.Option(help=f"One of: {', '.join(SOLVER_NAMES)}.")] = "paper",
+    seed: Annotated[int, typer.Option(help="Seed of the random and reference solvers.")] = 0,
+    json_: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Split resource blocks and transmit power among the helpers; print the allocation."""
+    problem = load_allocation_instance(instance)
+    if solver not in SOLVER_NAMES:
+        raise UserError(f"--solver {solver!r}: allowed {', '.join(SOLVER_NAMES)}")
+    try:
+        result = solve(problem, solver, rng=rng_for(seed, "policy"))
+    except AllocationError as exc:
+        raise UserError(str(exc)) from None
+    out: dict[str, Any] = result.to_json()
+    if json_:
+        typer.echo(json.dumps(out))
+        return
+    rows = ", ".join(
+        f"{i}: {w} RB @ {d:.2f} dBm"
+        for i, (w, d) in enumerate(zip(out["rbs"], out["power_dbm"], strict=True))
+    )
+    energy = "inf" if out["energy"] is None else f"{out['energy']:.6g}"
+    typer.echo(
+        f"{result.solver} ({problem.objective}, M = {problem.m}, w_T = {problem.w_T}, "
+        f"P_T = {problem.P_T_mw:g} mW): {rows}; objective {out['objective']:.6g}  "
+        f"throughput {out['throughput']:.6g} bit/s  energy {energy} J  "
+        f"status {result.status}  {out['time_ms']} ms"
+    )
