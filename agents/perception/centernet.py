@@ -63,39 +63,36 @@ def to_tensor(batch: np.ndarray) -> torch.Tensor:
     return x.contiguous(memory_format=torch.channels_last)
 
 
-def decode(
-    out: torch.Tensor, score_threshold: float, nms_iou: float, height: int, width: int
-) -> list[Detections]:
-    """Heatmap peaks (3x3 max) -> top-k boxes above the threshold -> NMS, in input pixels."""
+def decode(out: torch.Tensor, score_threshold: float, nms_iou: float, height: int,
+           width: int) -> list[Detections]:
+    """Heatmap peaks (3x3 max) -> top-k boxes above the threshold -> NMS, in input pixels.
+
+    Box geometry is computed for the whole batch at once; only thresholding and NMS run per image.
+    """
     heat = torch.sigmoid(out[:, 0])
     peaks = heat * (F.max_pool2d(heat[:, None], 3, 1, 1)[:, 0] == heat)
     b, hh, ww = peaks.shape
     k = min(TOP_K, hh * ww)
     scores, idx = peaks.reshape(b, -1).topk(k)
+    maps = out[:, 1:5].reshape(b, 4, -1)
+    picked = torch.gather(maps, 2, idx[:, None, :].expand(b, 4, k))  # (b, 4, k)
+    lw, lh = picked[:, 0].clamp(-3, 6), picked[:, 1].clamp(-3, 6)
+    cx = ((idx % ww).float() + picked[:, 2]) * STRIDE
+    cy = ((idx // ww).float() + picked[:, 3]) * STRIDE
+    bw, bh = torch.exp(lw) * STRIDE, torch.exp(lh) * STRIDE
+    boxes = torch.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], 2).numpy()
+    boxes[..., [0, 2]] = boxes[..., [0, 2]].clip(0, width - 1)
+    boxes[..., [1, 3]] = boxes[..., [1, 3]].clip(0, height - 1)
+    scores_np = scores.numpy().astype(np.float32)
     results = []
     for i in range(b):
-        keep = scores[i] >= score_threshold
-        if not bool(keep.any()):
+        keep = scores_np[i] >= score_threshold
+        if not keep.any():
             results.append(Detections.empty())
             continue
-        sel = idx[i][keep]
-        ys, xs = (sel // ww), (sel % ww)
-        lw = out[i, 1].reshape(-1)[sel].clamp(-3, 6)
-        lh = out[i, 2].reshape(-1)[sel].clamp(-3, 6)
-        ox = out[i, 3].reshape(-1)[sel]
-        oy = out[i, 4].reshape(-1)[sel]
-        cx = (xs.float() + ox) * STRIDE
-        cy = (ys.float() + oy) * STRIDE
-        bw = torch.exp(lw) * STRIDE
-        bh = torch.exp(lh) * STRIDE
-        boxes = torch.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], 1).numpy()
-        boxes[:, [0, 2]] = boxes[:, [0, 2]].clip(0, width - 1)
-        boxes[:, [1, 3]] = boxes[:, [1, 3]].clip(0, height - 1)
-        sc = scores[i][keep].numpy().astype(np.float32)
-        kept = nms_xyxy(boxes, sc, nms_iou)
-        results.append(
-            Detections(boxes[kept].astype(np.float32), sc[kept], np.zeros(kept.size, np.int64))
-        )
+        bx, sc = boxes[i][keep].astype(np.float32), scores_np[i][keep]
+        kept = nms_xyxy(bx, sc, nms_iou)
+        results.append(Detections(bx[kept], sc[kept], np.zeros(kept.size, np.int64)))
     return results
 
 
