@@ -62,8 +62,8 @@ def train_detector_command(
     seed: Annotated[int, typer.Option(min=0, help="Training seed.")] = 0,
     steps: Annotated[int, typer.Option(min=1, max=1_000_000, help="Optimiser steps.")] = 3000,
     time_budget_s: Annotated[
-        float, typer.Option(min=1.0, help="Stop early after this many seconds.")
-    ] = 1700.0,
+        float, typer.Option(min=1.0, help="Stop early after this many s (weights then differ).")
+    ] = 1800.0,
     eval_seeds: Annotated[
         str, typer.Option(help="Held-out seeds for the model card.")
     ] = DEFAULT_EVAL_SEEDS,

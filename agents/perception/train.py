@@ -20,13 +20,13 @@ class TrainConfig:
     """Training settings (recorded in the model card)."""
 
     seed: int = 0
-    steps: int = 2000
+    steps: int = 3000
     batch: int = 32
     lr: float = 3e-3
     weight_decay: float = 1e-4
     time_budget_s: float = 1800.0
     threads: int = 2
-    size_weight: float = 1.0
+    size_weight: float = 2.0
     offset_weight: float = 1.0
     views_per_scene: int = 12
 
