@@ -13,6 +13,7 @@ import typer
 
 from agents.allocation import SOLVER_NAMES, AllocationError, AllocationProblem, solve
 from mavsim.errors import UserError
+from mavsim.json_input import read_json_file
 from mavsim.seeding import rng_for
 
 MAX_INSTANCE_BYTES = 16 * 1024 * 1024
@@ -20,16 +21,7 @@ MAX_INSTANCE_BYTES = 16 * 1024 * 1024
 
 def load_allocation_instance(path: Path) -> AllocationProblem:
     """Read and validate a JSON instance; every problem is a one-line ``UserError``."""
-    try:
-        if path.stat().st_size > MAX_INSTANCE_BYTES:
-            raise UserError(f"{path}: larger than {MAX_INSTANCE_BYTES // 2**20} MiB")
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"{path}: cannot read the file ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    data = read_json_file(path, MAX_INSTANCE_BYTES)
     try:
         return AllocationProblem.from_dict(data)
     except AllocationError as exc:

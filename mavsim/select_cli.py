@@ -14,6 +14,7 @@ import typer
 from agents.selection import SOLVER_NAMES, SelectionError, SelectionProblem, solve
 from agents.selection.from_world import problem_from_world
 from mavsim.errors import UserError
+from mavsim.json_input import read_json_file
 from mavsim.scene import DEFAULT_SCENE, load_scene
 from mavsim.seeding import rng_for
 from mavsim.world import World
@@ -23,16 +24,7 @@ MAX_INSTANCE_BYTES = 64 * 1024 * 1024
 
 def load_instance(path: Path) -> SelectionProblem:
     """Read and validate a JSON instance; every problem is a ``UserError`` naming the file."""
-    try:
-        if path.stat().st_size > MAX_INSTANCE_BYTES:
-            raise UserError(f"{path}: larger than {MAX_INSTANCE_BYTES // 2**20} MiB")
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"{path}: cannot read the file ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    data = read_json_file(path, MAX_INSTANCE_BYTES)
     try:
         return SelectionProblem.from_dict(data)
     except SelectionError as exc:
