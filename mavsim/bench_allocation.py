@@ -43,21 +43,25 @@ def random_problem(
 
 
 def _sweep(
-    name: str, values: list[Any], build, reps: int, seed: int, metric: str
-) -> dict[str, Any]:
-    out: dict[str, Any] = {"x": name, "values": values, "metric": metric}
+    name: str, values: list[Any], build, reps: int, seed: int, metrics: tuple[str, ...]
+) -> list[dict[str, Any]]:
+    """One sweep over ``values``, solved once per point; one result block per metric."""
+    outs = [{"x": name, "values": values, "metric": m} for m in metrics]
     for solver in SWEEP_SOLVERS:
-        means = []
+        means = {m: [] for m in metrics}
         for v in values:
             geo = np.random.default_rng(seed)  # the same helpers for every x and solver
             pol = np.random.default_rng(seed + 1)
-            acc = []
+            acc = {m: [] for m in metrics}
             for _ in range(reps):
                 r = solve(build(geo, v), solver, rng=pol)
-                acc.append(getattr(r, metric))
-            means.append(float(np.mean(acc)))
-        out[solver] = means
-    return out
+                for m in metrics:
+                    acc[m].append(getattr(r, m))
+            for m in metrics:
+                means[m].append(float(np.mean(acc[m])))
+        for out in outs:
+            out[solver] = means[out["metric"]]
+    return outs
 
 
 def run_allocation_benchmark(
@@ -84,37 +88,29 @@ def run_allocation_benchmark(
         )
 
     sweeps = [
-        _sweep(
+        *_sweep(
             "w_T",
             [10, 20, 30, 40, 50],
             lambda g, v: base(g, SWEEP_M, v, SWEEP_PT_MW),
             sweep_reps,
             seed,
-            "throughput",
+            ("throughput",),
         ),
-        _sweep(
+        *_sweep(
             "P_T_mw",
             [10.0, 50.0, 100.0, 250.0, 500.0, 1000.0],
             lambda g, v: base(g, SWEEP_M, SWEEP_WT, v),
             sweep_reps,
             seed,
-            "throughput",
+            ("throughput",),
         ),
-        _sweep(
+        *_sweep(  # throughput and energy vs the number of helpers, from the same solves
             "M",
             [1, 2, 4, 6, 8, 10],
             lambda g, v: base(g, v, SWEEP_WT, 100.0 * v),
             sweep_reps,
             seed,
-            "throughput",
-        ),
-        _sweep(
-            "M",
-            [1, 2, 4, 6, 8, 10],
-            lambda g, v: base(g, v, SWEEP_WT, 100.0 * v),
-            sweep_reps,
-            seed,
-            "energy",
+            ("throughput", "energy"),
         ),
     ]
     rng = np.random.default_rng(seed + 2)
