@@ -24,7 +24,7 @@ from rich.console import Console
 from transport.bus import Bus, InProcessBus, ZenohBus, ZenohBusConfig
 from transport.codec import decode, encode
 from transport.cv2x import LinkModel
-from transport.messages import FrameChunk
+from transport.messages import CameraState, FrameChunk
 
 SIZES_BYTES = (1024, 65536)
 LINK_FLOOR_PER_S = 1e6
@@ -42,8 +42,13 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
+_CAMERA = CameraState(0.0, 0.0, 1.4, 0.0, 0.0)
+
+
 def _message(size_bytes: int, seq: int) -> bytes:
-    chunk = FrameChunk("bench", seq, 0, time.perf_counter(), 0, 0, 1, 0, 1, 1, 1, bytes(size_bytes))
+    chunk = FrameChunk(
+        "bench", seq, 0, time.perf_counter(), 0, _CAMERA, 0, 1, 0, 1, 1, 1, bytes(size_bytes)
+    )
     return encode(chunk)
 
 

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from transport import codec
 from transport.codec import MAGIC, DecodeError, EncodeError, decode, encode
 from transport.messages import (
+    CameraState,
     ChannelState,
     Detections,
     FrameChunk,
@@ -34,6 +35,8 @@ SAMPLES = [
         0.3,
         120.0,
         3.5,
+        320.0,
+        3.5,
         27.5,
         1,
         80.0,
@@ -48,10 +51,13 @@ SAMPLES = [
         5,
         0.5,
         5,
-        (WorldObject("pedestrian", 210.0, 4.1, 0.87),),
+        CameraState(180.0, 3.5, 1.4, 0.01, 0.035),
+        (WorldObject("pedestrian", 210.0, 4.1, 1.72, 0.5, 0.87),),
         (ImageBox("pedestrian", 10.0, 20.0, 30.0, 80.0, 0.87),),
     ),
-    FrameChunk("v1", 5, 5, 0.5, 9, 0, 4, 0, 48, 320, 192, bytes(range(256))),
+    FrameChunk(
+        "v1", 5, 5, 0.5, 9, CameraState(0, 0, 1.4, 0, 0), 0, 4, 0, 48, 320, 192, bytes(range(256))
+    ),
     Heartbeat("v1", 6, 6, 0.6),
     Packet("v1", 7, 6, 0, 1, 1.0, 2.0, 23.0, 10, b"abc"),
 ]
@@ -78,7 +84,7 @@ def test_typed_errors_for_each_failure():
         b"XX" + good[2:]: "malformed",
         good + b"\x00": "malformed",
         MAGIC + msgpack.packb([99, 1, []]): "unknown_kind",
-        MAGIC + msgpack.packb([2, 2, []]): "version",
+        MAGIC + msgpack.packb([2, 99, []]): "version",
         MAGIC + msgpack.packb([7, 1, ["v", 1, 2]]): "schema",
         MAGIC + msgpack.packb([7, 1, ["v", True, 2, 0.5]]): "schema",  # bool is not int
         MAGIC + msgpack.packb([7, 1, ["v", 1.0, 2, 0.5]]): "schema",  # float is not int
@@ -103,7 +109,23 @@ def test_encode_rejects_bad_messages():
     with pytest.raises(EncodeError):
         encode(object())  # type: ignore[arg-type]
     with pytest.raises(EncodeError):
-        encode(FrameChunk("v", 0, 0, 0.0, 0, 0, 1, 0, 1, 1, 1, bytes(codec.MAX_MESSAGE_BYTES)))
+        encode(
+            FrameChunk(
+                "v",
+                0,
+                0,
+                0.0,
+                0,
+                CameraState(0, 0, 0, 0, 0),
+                0,
+                1,
+                0,
+                1,
+                1,
+                1,
+                bytes(codec.MAX_MESSAGE_BYTES),
+            )
+        )
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])

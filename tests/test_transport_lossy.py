@@ -13,7 +13,7 @@ from transport.cv2x.transport_block import transport_block_bytes
 from transport.drops import drop_uniform
 from transport.frames import assemble_frame, frame_to_chunks
 from transport.lossy import DELIVERED, LossyLink
-from transport.messages import Detections, Heartbeat, ImageBox, WorldObject
+from transport.messages import CameraState, Detections, Heartbeat, ImageBox, WorldObject
 
 
 def test_drop_uniform_is_pure_and_key_sensitive():
@@ -114,7 +114,8 @@ def test_messages_split_by_transport_block_and_detections_are_one_packet():
         0,
         0.0,
         0,
-        tuple(WorldObject("p", i, 0.0, 0.5) for i in range(40)),
+        CameraState(0.0, 0.0, 1.4, 0.0, 0.0),
+        tuple(WorldObject("p", i, 0.0, 1.7, 0.5, 0.5) for i in range(40)),
         tuple(ImageBox("p", 0, 0, 1, 1, 0.5) for _ in range(40)),
     )
     assert len(encode(det)) > transport_block_bytes(10)

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from transport.messages import FrameChunk
+from transport.messages import CameraState, FrameChunk
 
 
 def frame_to_chunks(
@@ -20,12 +20,15 @@ def frame_to_chunks(
     time_s: float,
     frame_id: int,
     max_jpeg_bytes: int,
+    camera: CameraState | None = None,
     quality: int = 80,
 ) -> list[FrameChunk]:
     """Cut ``image`` into horizontal stripes whose JPEGs are at most ``max_jpeg_bytes`` each.
 
     Stripe height halves until every stripe fits; ``ValueError`` if one row does not fit.
+    ``camera`` is the sender's pose for the receiver's back-projection (zeros if not given).
     """
+    cam = camera if camera is not None else CameraState(0.0, 0.0, 0.0, 0.0, 0.0)
     height, width = image.shape[:2]
     rows = height
     while True:
@@ -44,7 +47,19 @@ def frame_to_chunks(
         rows = math.ceil(rows / 2)
     return [
         FrameChunk(
-            sender, seq + i, step, time_s, frame_id, i, len(stripes), r0, r1, width, height, jpeg
+            sender,
+            seq + i,
+            step,
+            time_s,
+            frame_id,
+            cam,
+            i,
+            len(stripes),
+            r0,
+            r1,
+            width,
+            height,
+            jpeg,
         )
         for i, (r0, r1, jpeg) in enumerate(stripes)
     ]

@@ -22,12 +22,25 @@ class ChannelState:
 
 @dataclass(frozen=True, slots=True)
 class WorldObject:
-    """A detected object in world coordinates."""
+    """A detected object in world coordinates: foot point (x, y) and upright size, in m."""
 
     label: str
     x_m: float
     y_m: float
+    height_m: float
+    width_m: float
     score: float
+
+
+@dataclass(frozen=True, slots=True)
+class CameraState:
+    """The sender's camera pose when it took the frame: world position (m), yaw and pitch (rad)."""
+
+    x_m: float
+    y_m: float
+    z_m: float
+    yaw_rad: float
+    pitch_rad: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,13 +76,15 @@ class Volunteer:
     """Volunteer to ego (the paper's Ack): where I am, how I see, how I hear you."""
 
     KIND: ClassVar[int] = 2
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
     sender: str
     seq: int
     step: int
     time_s: float
     x_m: float
     y_m: float
+    s_m: float
+    l_m: float
     speed_mps: float
     lane: int
     visual_range_m: float
@@ -116,13 +131,14 @@ class Detections:
     """Helper to ego: objects in world coordinates and boxes in the helper's image."""
 
     KIND: ClassVar[int] = 5
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
     SINGLE_PACKET: ClassVar[bool] = True
     sender: str
     seq: int
     step: int
     time_s: float
     frame_step: int
+    camera: CameraState
     objects: tuple[WorldObject, ...]
     boxes: tuple[ImageBox, ...]
 
@@ -132,12 +148,13 @@ class FrameChunk:
     """Helper to ego: rows ``[row_start, row_stop)`` of frame ``frame_id``, JPEG-encoded."""
 
     KIND: ClassVar[int] = 6
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
     sender: str
     seq: int
     step: int
     time_s: float
     frame_id: int
+    camera: CameraState
     chunk_index: int
     chunk_count: int
     row_start: int
