@@ -80,6 +80,11 @@ class LossyLink:
         self._pending: dict[tuple[str, int], dict[int, bytes | None]] = {}
         self._lock = threading.Lock()
 
+    @property
+    def next_seq(self) -> int:
+        """The link sequence number the next ``send`` uses (message and packets share it)."""
+        return self._seq
+
     def send(
         self,
         topic: str,
@@ -139,6 +144,7 @@ class LossyLink:
             return None
         if not isinstance(pkt, Packet) or pkt.sender == self.agent:
             return None
+        self.counts["packets_received"] += 1
         if not 0 <= pkt.index < pkt.count:
             self.counts["decode_errors"] += 1
             return None

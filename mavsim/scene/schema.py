@@ -354,6 +354,143 @@ class CooperativePerception(_Section):
         return self
 
 
+POLICIES: tuple[str, ...] = (
+    "proposed",
+    "coverage",
+    "exact",
+    "random",
+    "proximity",
+    "min-velocity",
+    "all",
+    "ego-only",
+)
+"""Helper-selection policies by name (see agents/behaviour/policies.py)."""
+
+
+class Radio(_Section):
+    """The C-V2X sidelink between agents (transport/cv2x) and the ego's resource budget."""
+
+    combination: Literal["independent", "paper"] = Field(
+        "independent",
+        description="How per-cause errors combine into the PDR: independent "
+        "(prod(1 - delta_k), half-duplex, sensing, propagation, collision) or paper "
+        "(delta_COL * delta_SEN). Default independent.",
+    )
+    collision_model: Literal["paper", "gonzalez_martin"] = Field(
+        "gonzalez_martin",
+        description="Collision term: paper (1 - (1 - 1/w_T)^(M-1)) or gonzalez_martin "
+        "(SPS, distance dependent). Default gonzalez_martin.",
+    )
+    pathloss_model: Literal["winner_b1", "generic"] = Field(
+        "winner_b1", description="Path loss: winner_b1 or generic (10 gamma log10 d + L0)."
+    )
+    ideal: bool = Field(
+        False, description="Perfect communication: no packet is ever lost. Default false."
+    )
+    control_power_dbm: float = Field(
+        23.0, ge=-30.0, le=33.0, description="Power of control messages in dBm. Default 23."
+    )
+    control_rbs: int = Field(
+        10, ge=1, le=100, description="Resource blocks of control messages. Default 10."
+    )
+    total_rbs: int = Field(
+        50, ge=1, le=500, description="w_T: resource blocks the ego shares out. Default 50."
+    )
+    total_power_mw: PositiveFloat = Field(
+        600.0, le=10_000.0, description="P_T: total helper power budget in mW. Default 600."
+    )
+    p_min_dbm: float = Field(0.0, ge=-30.0, le=33.0, description="Helper power floor, dBm.")
+    p_max_dbm: float = Field(23.0, ge=-30.0, le=33.0, description="Helper power cap, dBm.")
+    min_rbs: int = Field(1, ge=0, le=100, description="w_min: blocks per helper. Default 1.")
+    allocation: Literal["paper", "uniform", "random"] = Field(
+        "paper",
+        description="Allocation solver: paper (Dinkelbach + Frank-Wolfe), uniform, random. "
+        "Default paper.",
+    )
+    jpeg_quality: int = Field(
+        70, ge=10, le=100, description="JPEG quality of shared frames. Default 70."
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> Radio:
+        if self.p_min_dbm > self.p_max_dbm:
+            raise ValueError(
+                f"p_min_dbm ({self.p_min_dbm}) must be <= p_max_dbm ({self.p_max_dbm})"
+            )
+        return self
+
+
+class AgentClasses(_Section):
+    """The classes that play the agents, by import path ``package.module:Class``."""
+
+    ego: str = Field(
+        "agents.behaviour.ego:EgoAgent", max_length=200, description="The ego's behaviour."
+    )
+    helper: str = Field(
+        "agents.behaviour.helper:HelperAgent",
+        max_length=200,
+        description="Every volunteer's behaviour.",
+    )
+    detector: str = Field(
+        "agents.perception.centernet:TinyCenterNetDetector",
+        max_length=200,
+        description="The detector every agent runs.",
+    )
+
+
+class Episode(_Section):
+    """One cooperative-perception episode (``mavsim run``)."""
+
+    steps: int = Field(100, ge=1, le=100_000, description="Steps of dt_s. Default 100.")
+    policy: str = Field(
+        "proposed",
+        description="Helper selection: " + ", ".join(POLICIES) + ". Default proposed.",
+    )
+    share: Literal["detections", "frames"] = Field(
+        "detections",
+        description="What helpers share: detections (late fusion) or frames (the ego "
+        "detects on the helper images it receives). Default detections.",
+    )
+    fusion: Literal["nms", "vote", "union"] = Field(
+        "nms", description="Late fusion in bird's-eye view. Default nms."
+    )
+    trigger_fog_below_m: PositiveFloat | None = Field(
+        1000.0,
+        description="The ego asks for help when the fog optical range is below this (m); "
+        "null: always ask. Default 1000.",
+    )
+    volunteer_deadline_steps: int = Field(
+        2, ge=1, le=100, description="Steps the ego waits for Volunteer answers. Default 2."
+    )
+    roi_ahead_m: tuple[float, float] = Field(
+        (5.0, 150.0),
+        strict=False,
+        description="The ego's region of interest: pedestrians this far ahead of its camera "
+        "along the road, in m [min, max]. Default [5, 150].",
+    )
+    pose_noise_m: NonNegFloat = Field(
+        0.0, le=10.0, description="Std of senders' position error in m. Default 0."
+    )
+    pose_noise_deg: NonNegFloat = Field(
+        0.0, le=10.0, description="Std of senders' yaw error in degrees. Default 0."
+    )
+    transport: Literal["inprocess", "zenoh"] = Field(
+        "inprocess", description="Message bus: inprocess or zenoh (loopback). Default inprocess."
+    )
+    agents: AgentClasses = Field(default_factory=AgentClasses)
+
+    @model_validator(mode="after")
+    def _check(self) -> Episode:
+        if self.policy not in POLICIES:
+            raise ValueError(f"policy {self.policy!r} is not one of {', '.join(POLICIES)}")
+        lo, hi = self.roi_ahead_m
+        if not 0 <= lo < hi:
+            raise ValueError(
+                f"roi_ahead_m must be [min, max] with 0 <= min < max, got [{lo}, {hi}]"
+            )
+        return self
+
+
 class Scene(_Section):
     """One experiment."""
 
@@ -369,6 +506,8 @@ class Scene(_Section):
     weather: Weather = Field(default_factory=Weather)
     camera: Camera = Field(default_factory=Camera)
     cp: CooperativePerception = Field(default_factory=CooperativePerception)
+    radio: Radio = Field(default_factory=Radio)
+    episode: Episode = Field(default_factory=Episode)
 
     @model_validator(mode="after")
     def _cross(self) -> Scene:

@@ -1,0 +1,57 @@
+"""The behaviour protocol the runner drives (one object per agent).
+
+Each step the runner asks every agent which images it wants detected, runs the detector once
+on all of them (one batch), and hands each agent its detections to choose an action.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from agents.perception.detector import Detections
+from mavsim.scene.schema import Scene
+from mavsim.world.world import CameraPose
+
+
+class AgentBehaviour(ABC):
+    """One agent's decisions.
+
+    Args:
+        name: the agent id (``ego``, ``vehicle_3``).
+        scene: the experiment.
+        rng: this agent's generator (from the scene's "policy" stream).
+    """
+
+    def __init__(self, name: str, scene: Scene, rng: np.random.Generator) -> None:
+        self.name, self.scene, self.rng = name, scene, rng
+
+    def reset(self) -> None:  # noqa: B027 - optional hook, most behaviours keep no state
+        """Forget the previous episode."""
+
+    @abstractmethod
+    def images_to_detect(self, obs: dict[str, Any], info: dict[str, Any]) -> list[np.ndarray]:
+        """Images (uint8 RGB) this agent wants the detector to run on at this step."""
+
+    @abstractmethod
+    def act(
+        self, obs: dict[str, Any], info: dict[str, Any], detections: list[Detections]
+    ) -> dict[str, Any]:
+        """The action (a sample of the env's action space) given the detections of the images
+        asked for, in the same order."""
+
+    def own_pose(self, obs: dict[str, Any]) -> CameraPose:
+        """This agent's camera pose from its observed state and the scene's camera mount."""
+        st = obs["state"]
+        cam = self.scene.camera
+        return CameraPose(
+            float(st[0]),
+            float(st[1]),
+            cam.mount_height_m,
+            float(st[2]),
+            float(np.radians(cam.pitch_deg)),
+            float(st[5]),
+            0.0,
+        )

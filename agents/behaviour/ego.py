@@ -1,0 +1,262 @@
+"""The ego: detects; in fog asks for help every CP interval, selects and grants, fuses.
+
+Timeline of one CP interval of ``n = T / dt`` steps starting at step k0 (the env delivers what
+is sent at step k at step k + 1):
+k0 broadcast RequestForHelp -> k0 + 1 volunteers answer -> k0 + 1 + deadline the ego selects
+among the volunteers whose answers arrived (``agents.selection``), allocates blocks and power
+to the selected (``agents.allocation``) and sends Selection + Grants -> helpers share from the
+step they receive their grant until it expires or a later Selection releases them. Every step
+the ego fuses its own detections with the helpers' that arrived (``agents.fusion``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from agents.allocation import AllocationProblem, ChannelSpec
+from agents.allocation import solve as allocate
+from agents.allocation.solve import AllocationResult
+from agents.behaviour.base import AgentBehaviour
+from agents.behaviour.policies import POLICY_SPECS
+from agents.fusion import WorldDetections, from_message, fuse
+from agents.fusion.messages import pose_from_camera_state
+from agents.perception.detector import Detections
+from agents.selection import SelectionProblem
+from agents.selection import solve as select
+from agents.selection.solve import SelectionResult
+from mavsim.env.spaces import MAX_BOXES, pack_boxes
+from mavsim.scene.schema import Scene
+from transport.frames import assemble_frame
+from transport.messages import Detections as DetectionsMessage
+from transport.messages import FrameChunk, Volunteer
+from transport.units import dbm_to_mw
+
+
+@dataclass
+class EgoStep:
+    """What the ego did at one step (the runner's metrics and the recording read it)."""
+
+    own: Detections | None = None
+    own_world: WorldDetections = field(default_factory=WorldDetections.empty)
+    received: dict[str, WorldDetections] = field(default_factory=dict)
+    fused: WorldDetections = field(default_factory=WorldDetections.empty)
+    selection: SelectionResult | None = None
+    candidates: tuple[str, ...] = ()
+    selected: tuple[str, ...] = ()
+    allocation: AllocationResult | None = None
+    requested: bool = False
+    helper_frames: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class EgoAgent(AgentBehaviour):
+    """The ego vehicle's behaviour under the scene's ``episode.policy``."""
+
+    def __init__(self, name: str, scene: Scene, rng: np.random.Generator) -> None:
+        super().__init__(name, scene, rng)
+        self.policy = POLICY_SPECS[scene.episode.policy]
+        self.interval_steps = max(1, round(scene.cp.interval_s / scene.cp.dt_s))
+        self.reset()
+
+    def reset(self) -> None:
+        self.volunteers: dict[str, Volunteer] = {}
+        self.request_step = -1
+        self.decided_for = -1
+        self.selected: tuple[str, ...] = ()
+        self.last = EgoStep()
+        self._frames: list[tuple[str, list[FrameChunk]]] = []
+
+    # ---- trigger ----------------------------------------------------------------------------
+    def wants_help(self) -> bool:
+        """The configured trigger: fog optical range below ``episode.trigger_fog_below_m``."""
+        if self.policy.solver is None:
+            return False
+        below = self.scene.episode.trigger_fog_below_m
+        mor = self.scene.weather.fog_mor_m
+        return below is None or (mor is not None and mor < below)
+
+    # ---- the step ---------------------------------------------------------------------------
+    def images_to_detect(self, obs: dict[str, Any], info: dict[str, Any]) -> list[np.ndarray]:
+        images = [obs["image"]]
+        self._frames = self._collect_frames(info.get("inbox", []))
+        cam = self.scene.camera
+        self.last = EgoStep()
+        for sender, chunks in self._frames:
+            image, _rows = assemble_frame(chunks, cam.height_px, cam.width_px)
+            self.last.helper_frames[sender] = image
+            images.append(image)
+        return images
+
+    def act(
+        self, obs: dict[str, Any], info: dict[str, Any], detections: list[Detections]
+    ) -> dict[str, Any]:
+        k = int(info["step"])
+        step = self.last
+        inbox = info.get("inbox", [])
+        for m in inbox:
+            if isinstance(m, Volunteer) and m.step >= self.request_step >= 0:
+                self.volunteers[m.sender] = m
+        n = self.scene.cp.volunteers
+        action: dict[str, Any] = {
+            "request": 0,
+            "decide": 0,
+            "select": np.zeros(n, np.int8),
+            "rbs": np.zeros(n, np.int64),
+            "power_dbm": np.full(n, self.scene.radio.p_min_dbm, np.float32),
+            "objective": np.zeros(1, np.float32),
+        }
+        if self.wants_help():
+            if k % self.interval_steps == 0:
+                action["request"] = 1
+                step.requested = True
+                self.request_step = k
+                self.volunteers = {}
+            if k == self.request_step + 1 + self.scene.episode.volunteer_deadline_steps:
+                self._decide(obs, action, step)
+        # fusion: own detections plus what arrived from helpers
+        pose = self.own_pose(obs)
+        cam = self.scene.camera
+        parts = []
+        if detections:
+            step.own = detections[0]
+            step.own_world = WorldDetections.from_boxes(
+                detections[0].boxes_xyxy_px, detections[0].scores, pose, cam, 0
+            )
+            parts.append(step.own_world)
+        for m in inbox:
+            if isinstance(m, DetectionsMessage) and m.sender in self.selected:
+                wd = from_message(m, _index(m.sender), cam=cam)
+                step.received[m.sender] = wd
+                parts.append(wd)
+        for j, (sender, chunks) in enumerate(self._frames, start=1):
+            if j < len(detections) and sender in self.selected:
+                d = detections[j]
+                wd = WorldDetections.from_boxes(
+                    d.boxes_xyxy_px,
+                    d.scores,
+                    pose_from_camera_state(chunks[0].camera),
+                    cam,
+                    _index(sender),
+                )
+                step.received[sender] = wd
+                parts.append(wd)
+        fused = fuse(
+            parts or [WorldDetections.empty()],
+            self.scene.episode.fusion,
+            ego_xy_m=np.array([pose.x_m, pose.y_m]),
+        )
+        step.fused = fused
+        rows = np.concatenate(
+            [
+                fused.foot_xy_m,
+                fused.height_m[:, None],
+                fused.width_m[:, None],
+                fused.score[:, None],
+            ],
+            axis=1,
+        )
+        rows[:, 2:4] = np.clip(rows[:, 2:4], 0.0, 5.0)
+        rows[:, 4] = np.clip(rows[:, 4], 0.0, 1.0)
+        action["fused"], action["n_fused"] = pack_boxes(rows)
+        step.selected = self.selected
+        return action
+
+    # ---- selection and allocation -----------------------------------------------------------
+    def _decide(self, obs: dict[str, Any], action: dict[str, Any], step: EgoStep) -> None:
+        names = sorted(self.volunteers, key=_index)
+        step.candidates = tuple(names)
+        if not names:
+            self.selected = ()
+            action["decide"] = 1  # releases the previous helpers
+            return
+        problem = self._selection_problem(obs, names)
+        result = select(problem, self.policy.solver, rng=self.rng)
+        chosen = [names[i] for i in result.selected]
+        step.selection = result
+        self.selected = tuple(chosen)
+        action["decide"] = 1
+        objective = result.objective if math.isfinite(result.objective) else 0.0
+        action["objective"] = np.array([np.clip(objective, -1e6, 1e6)], np.float32)
+        if not chosen:
+            return
+        alloc = self._allocate(obs, chosen)
+        step.allocation = alloc
+        for name, w, p in zip(chosen, alloc.rbs, alloc.power_dbm, strict=True):
+            i = _index(name) - 1
+            action["select"][i] = 1
+            action["rbs"][i] = int(w)
+            action["power_dbm"][i] = float(p)
+
+    def _selection_problem(self, obs: dict[str, Any], names: list[str]) -> SelectionProblem:
+        cam, cp = self.scene.camera, self.scene.cp
+        t = np.arange(self.interval_steps + 1) * cp.dt_s
+        st = obs["state"]
+        vols = [self.volunteers[n] for n in names]
+        s = np.array([v.s_m for v in vols])
+        speed = np.array([v.speed_mps for v in vols])
+        r = np.array([v.visual_range_m for v in vols])
+        x = s[:, None] + speed[:, None] * t[None, :]
+        x0 = float(st[5]) + float(st[3]) * t
+        rr = np.repeat(r[:, None], t.size, axis=1)
+        mor = self.scene.weather.fog_mor_m
+        r_eff = rr if mor is None else np.minimum(rr, mor)
+        m = min(cp.select, len(names))
+        return SelectionProblem.create(
+            x=x,
+            x0=x0,
+            R=rr,
+            R_eff=r_eff,
+            v=speed,
+            camera={
+                "e": cam.exposure_s,
+                "r": cam.focal_length_mm * 1e-3,
+                "u": cam.pixel_size_um * 1e-6,
+                "z": cam.blur_object_distance_m,
+                "Q": cam.blur_start_px,
+                "phi": math.radians(cam.blur_angle_deg),
+            },
+            M=max(1, m),
+            cardinality="exactly",
+            objective=self.policy.objective,
+            roi_m=float(self.scene.episode.roi_ahead_m[1]),
+        )
+
+    def _allocate(self, obs: dict[str, Any], chosen: list[str]) -> AllocationResult:
+        r = self.scene.radio
+        st = obs["state"]
+        d = np.array(
+            [
+                max(1.0, math.hypot(self.volunteers[n].x_m - st[0], self.volunteers[n].y_m - st[1]))
+                for n in chosen
+            ]
+        )
+        w_min = min(r.min_rbs, r.total_rbs // len(chosen))
+        problem = AllocationProblem.create(
+            distances_m=d,
+            P_T_mw=max(r.total_power_mw, len(chosen) * float(dbm_to_mw(r.p_min_dbm)) * 1.001),
+            w_T=r.total_rbs,
+            p_min_dbm=r.p_min_dbm,
+            p_max_dbm=r.p_max_dbm,
+            w_min=w_min,
+            channel=ChannelSpec(combination=r.combination),
+            T_s=self.scene.cp.dt_s,
+        )
+        return allocate(problem, r.allocation, rng=self.rng)
+
+    def _collect_frames(self, inbox: list[Any]) -> list[tuple[str, list[FrameChunk]]]:
+        groups: dict[tuple[str, int], list[FrameChunk]] = {}
+        for m in inbox:
+            if isinstance(m, FrameChunk):
+                groups.setdefault((m.sender, m.frame_id), []).append(m)
+        return sorted(((s, c) for (s, _f), c in groups.items()), key=lambda sc: _index(sc[0]))
+
+
+def _index(name: str) -> int:
+    """Agent index: 0 for the ego, k for vehicle_k."""
+    return 0 if name == "ego" else int(name.rsplit("_", 1)[1])
+
+
+__all__ = ["MAX_BOXES", "EgoAgent", "EgoStep"]

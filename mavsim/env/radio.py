@@ -1,0 +1,198 @@
+"""The env's radio: one ``LossyLink`` per agent on one bus, lockstep delivery, a message log.
+
+Every agent's link publishes on ``mavsim/<run>/<agent>/<topic>`` and hears every other agent
+(the sidelink is a broadcast medium); each receiver decides each packet's fate from the
+sender's position and grant carried in the packet (``transport.lossy``), so the same seed loses
+the same packets on any bus. ``settle`` waits until every link has seen every packet the others
+published (immediate on the in-process bus; a short wait on zenoh), which makes a step
+lockstep: what is sent at step k is in the receivers' inboxes before step k + 1.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from transport.bus.base import Bus, Subscription
+from transport.codec import encode
+from transport.lossy import LossyLink
+from transport.messages import Message
+
+PositionAt = Callable[[str, int], tuple[float, float]]
+"""(agent, step) -> the agent's antenna position (x_m, y_m) at that step."""
+
+
+@dataclass(frozen=True, slots=True)
+class SentMessage:
+    """One message as it left its sender, and its fate at each intended receiver."""
+
+    step: int
+    sender: str
+    kind: str
+    seq: int
+    packets: int
+    nbytes: int
+    receivers: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class MessageFate:
+    """One message at one intended receiver: delivered, or the cause of its first lost packet."""
+
+    step: int
+    sender: str
+    receiver: str
+    kind: str
+    seq: int
+    packets: int
+    nbytes: int
+    delivered: bool
+    cause: str | None
+
+
+class Radio:
+    """All agents' sidelinks.
+
+    Args:
+        bus: the bus (in-process or zenoh); the radio does not close it.
+        run: run id of the key space.
+        agents: agent ids.
+        make_link: builds an agent's ``LossyLink`` on the bus.
+        position_at: the receivers' positions by step.
+        settle_timeout_s: how long ``settle`` waits for stragglers before giving up.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        run: str,
+        agents: list[str],
+        make_link: Callable[[str], LossyLink],
+        position_at: PositionAt,
+        settle_timeout_s: float = 2.0,
+    ) -> None:
+        self.bus, self.run, self.agents = bus, run, list(agents)
+        self.links = {a: make_link(a) for a in self.agents}
+        self.settle_timeout_s = settle_timeout_s
+        self._lock = threading.Lock()
+        self._inbox: dict[str, list[Message]] = {a: [] for a in self.agents}
+        self._delivered: set[tuple[str, str, int]] = set()  # (receiver, sender, seq)
+        self._published: dict[str, int] = {a: 0 for a in self.agents}
+        self._sent: list[SentMessage] = []
+        self._drop_marks = {a: 0 for a in self.agents}
+        self._subs: list[Subscription] = []
+        for a in self.agents:
+            self._subs.append(
+                self.links[a].subscribe(
+                    f"mavsim/{run}/*/**",
+                    self._handler(a),
+                    lambda step, a=a: position_at(a, step),
+                )
+            )
+
+    def _handler(self, receiver: str) -> Callable[[str, Message], None]:
+        def on_message(_key: str, message: Message) -> None:
+            with self._lock:
+                self._inbox[receiver].append(message)
+                self._delivered.add((receiver, message.sender, message.seq))
+
+        return on_message
+
+    def next_seq(self, agent: str) -> int:
+        """The sequence number ``agent``'s next message gets (its link's)."""
+        return self.links[agent].next_seq
+
+    def send(
+        self,
+        agent: str,
+        topic: str,
+        message: Message,
+        *,
+        step: int,
+        position_m: tuple[float, float],
+        tx_power_dbm: float,
+        resource_blocks: int,
+        receivers: tuple[str, ...],
+    ) -> int:
+        """Broadcast ``message`` from ``agent``; ``receivers`` are the ones it is meant for (the
+        message log reports its fate at those). Returns the packet count."""
+        seq = self.links[agent].next_seq
+        if message.seq != seq:
+            raise ValueError(f"message seq {message.seq} != link seq {seq}: use Radio.next_seq")
+        n = self.links[agent].send(
+            topic,
+            message,
+            step=step,
+            position_m=position_m,
+            tx_power_dbm=tx_power_dbm,
+            resource_blocks=resource_blocks,
+        )
+        self._published[agent] += n
+        size = len(encode(message))
+        self._sent.append(SentMessage(step, agent, type(message).__name__, seq, n, size, receivers))
+        return n
+
+    def settle(self) -> bool:
+        """Wait until every link has received every packet the others published; False if
+        ``settle_timeout_s`` passed first (late packets then arrive at a later step)."""
+        total = sum(self._published.values())
+        deadline = time.monotonic() + self.settle_timeout_s
+        while True:
+            if all(
+                self.links[a].counts["packets_received"] >= total - self._published[a]
+                for a in self.agents
+            ):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.0002)
+
+    def collect(self) -> tuple[dict[str, list[Message]], list[MessageFate]]:
+        """Drain the inboxes; the fates of the messages sent since the last call."""
+        with self._lock:
+            inbox = self._inbox
+            self._inbox = {a: [] for a in self.agents}
+            delivered = set(self._delivered)
+            self._delivered.clear()
+        causes: dict[tuple[str, str, int], str] = {}
+        for a in self.agents:
+            drops = self.links[a].drops
+            for d in drops[self._drop_marks[a] :]:
+                causes.setdefault((a, d.sender, d.seq), d.cause)
+            self._drop_marks[a] = len(drops)
+        fates = []
+        for m in self._sent:
+            for r in m.receivers:
+                key = (r, m.sender, m.seq)
+                ok = key in delivered
+                fates.append(
+                    MessageFate(
+                        m.step,
+                        m.sender,
+                        r,
+                        m.kind,
+                        m.seq,
+                        m.packets,
+                        m.nbytes,
+                        ok,
+                        None if ok else causes.get(key, "late"),
+                    )
+                )
+        self._sent = []
+        return inbox, fates
+
+    def counts(self) -> dict[str, int]:
+        """Summed link counters (packets sent / delivered / dropped by cause, messages)."""
+        out: dict[str, int] = {}
+        for link in self.links.values():
+            for k, v in link.counts.items():
+                out[k] = out.get(k, 0) + int(v)
+        return out
+
+    def close(self) -> None:
+        """Undeclare the subscriptions (before the bus closes: zenoh shutdown hangs otherwise)."""
+        for s in self._subs:
+            s.close()
+        self._subs = []
