@@ -37,6 +37,7 @@ from mavsim.detector_cli import (
     train_detector_command,
 )
 from mavsim.errors import UserError
+from mavsim.inspect_cli import inspect_command
 from mavsim.render_cli import gallery_command, render_command
 from mavsim.runner import run_command
 from mavsim.scene import (
@@ -223,6 +224,7 @@ app.command("channel")(channel_command)
 bench_app.command("transport")(bench_transport_command)
 app.command("allocate")(allocate_command)
 bench_app.command("allocation")(bench_allocation_command)
+app.command("inspect")(inspect_command)
 bench_app.command("selection")(bench_selection_command)
 
 

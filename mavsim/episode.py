@@ -9,6 +9,7 @@ behaviours and detector named by import path in the scene (``episode.agents``), 
 from __future__ import annotations
 
 import importlib
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,8 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from agents.behaviour.base import agent_index
 from agents.fusion import WorldDetections, from_message
 from mavsim.env import EGO, CooperativePerceptionEnv, vehicle_roles
+from mavsim.env.roi import in_roi
 from mavsim.errors import UserError
 from mavsim.metrics import DetectionTally, match_bev, match_boxes
 from mavsim.recorder.records import CameraRecord, MessageRecord, StepRecord
@@ -63,16 +66,18 @@ class Tallies:
         truth: dict[str, np.ndarray],
         ego_xy: tuple[float, float],
     ) -> dict[str, float]:
-        """Add one step; returns its image-plane precision / recall / F1."""
+        """Add one step (``boxes`` in the ego's image, NaN rows outside it; ``xy`` on the
+        ground); returns its image-plane precision / recall / F1."""
         in_image = np.isfinite(truth["image_box_xyxy_px"]).all(axis=1)
         gt_boxes = truth["image_box_xyxy_px"][in_image]
-        m = match_boxes(boxes, scores, gt_boxes)
-        self.image.add(m, len(gt_boxes), scores)
+        visible = np.isfinite(boxes).all(axis=1)  # detections that land in the ego's image
+        m = match_boxes(boxes[visible], scores[visible], gt_boxes)
+        self.image.add(m, len(gt_boxes), scores[visible])
         mb = match_bev(xy, scores, truth["feet_xy_m"], origin_xy_m=ego_xy)
         self.bev.add(mb, len(truth["feet_xy_m"]), scores)
         self.steps += 1
         tp = int(np.count_nonzero(m.tp))
-        n_pred, n_gt = len(scores), len(gt_boxes)
+        n_pred, n_gt = int(visible.sum()), len(gt_boxes)
         return {
             "precision": tp / n_pred if n_pred else 1.0,
             "recall": tp / n_gt if n_gt else 1.0,
@@ -165,6 +170,7 @@ class Episode:
         cam = scene.camera
         dt = scene.cp.dt_s
         helpers_ever: set[str] = set()
+        roi = scene.episode.roi_ahead_m
         for k in range(scene.episode.steps):
             agents = list(env.agents)
             wanted = [self.behaviours[a].images_to_detect(obs[a], infos[a]) for a in agents]
@@ -178,13 +184,12 @@ class Episode:
             ego_xy = (ego_pose.x_m, ego_pose.y_m)
             frames = dict(env.frames)
             # ego alone: its own boxes as they are
-            own = ego_step.own
-            own_boxes = own.boxes_xyxy_px if own is not None else np.zeros((0, 4))
-            own_scores = own.scores if own is not None else np.zeros(0)
-            own_xy = ego_step.own_world.foot_xy_m
+            own = ego_step.own_world  # its detections in the region of interest
             row = {
                 f"ego_only/{m}": v
-                for m, v in ego_t.add(own_boxes, own_xy, own_scores, truth, ego_xy).items()
+                for m, v in ego_t.add(
+                    self._in_ego_image(own, ego_pose), own.foot_xy_m, own.score, truth, ego_xy
+                ).items()
             }
             fused = ego_step.fused
             fused_boxes = self._in_ego_image(fused, ego_pose)
@@ -222,7 +227,8 @@ class Episode:
             # each helper alone: what it sent this step, seen from the ego
             for h, msg in log.shared.items():
                 helpers_ever.add(h)
-                wd = from_message(msg, int(h.rsplit("_", 1)[1]), cam=cam)
+                wd = from_message(msg, agent_index(h), cam=cam)
+                wd = wd.take(np.flatnonzero(in_roi(wd.foot_xy_m, ego_pose, roi)))
                 helper_t.setdefault(h, Tallies()).add(
                     self._in_ego_image(wd, ego_pose), wd.foot_xy_m, wd.score, truth, ego_xy
                 )
@@ -289,13 +295,14 @@ class Episode:
 
     # ---- helpers -------------------------------------------------------------------------
     def _in_ego_image(self, wd: WorldDetections, ego_pose: Any) -> np.ndarray:
-        """Detections as boxes in the ego's image (the ego's own keep their original boxes)."""
+        """Detections as boxes in the ego's image (the ego's own keep their original boxes);
+        NaN rows for those that fall outside it (evaluated in bird's-eye view only)."""
         if len(wd) == 0:
             return np.zeros((0, 4))
         boxes, valid = project_pedestrians(
             wd.foot_xy_m, wd.height_m, wd.width_m, ego_pose, self.scene.camera
         )
-        boxes = np.where(valid[:, None], boxes, 0.0)
+        boxes = np.where(valid[:, None], boxes, np.nan)
         if wd.box_xyxy_px is not None:
             own = (wd.source == 0) & np.isfinite(wd.box_xyxy_px).all(axis=1)
             boxes[own] = wd.box_xyxy_px[own]
@@ -373,7 +380,7 @@ class Episode:
                 "objective": float(res.objective),
                 "selected": list(ego_step.selected),
                 "volunteers": list(ego_step.candidates),
-                "scores": {},
+                "scores": {a: v for a, v in ego_step.scores.items() if math.isfinite(v)},
             }
         grants = None
         if ego_step.allocation is not None:
@@ -404,7 +411,7 @@ class Episode:
                 cameras=tuple(cams),
                 fused_bev_xy_m=ego_step.fused.foot_xy_m,
                 fused_scores=ego_step.fused.score,
-                fused_ego_image_xyxy_px=fused_boxes,
+                fused_ego_image_xyxy_px=fused_boxes[np.isfinite(fused_boxes).all(axis=1)],
                 links={a: float(np.mean(v)) for a, v in link_ok.items()},
                 messages=msgs,
                 selection=sel,

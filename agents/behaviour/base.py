@@ -55,3 +55,8 @@ class AgentBehaviour(ABC):
             float(st[5]),
             0.0,
         )
+
+
+def agent_index(name: str) -> int:
+    """Agent index: 0 for the ego, k for ``vehicle_k``."""
+    return 0 if name == "ego" else int(name.rsplit("_", 1)[1])

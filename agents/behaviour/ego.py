@@ -20,7 +20,8 @@ import numpy as np
 from agents.allocation import AllocationProblem, ChannelSpec
 from agents.allocation import solve as allocate
 from agents.allocation.solve import AllocationResult
-from agents.behaviour.base import AgentBehaviour
+from agents.behaviour.base import AgentBehaviour, agent_index
+from agents.behaviour.helper import world_rows
 from agents.behaviour.policies import POLICY_SPECS
 from agents.fusion import WorldDetections, from_message, fuse
 from agents.fusion.messages import pose_from_camera_state
@@ -28,8 +29,11 @@ from agents.perception.detector import Detections
 from agents.selection import SelectionProblem
 from agents.selection import solve as select
 from agents.selection.solve import SelectionResult
+from agents.selection.solve import evaluate as evaluate_selection
+from mavsim.env.roi import in_roi
 from mavsim.env.spaces import MAX_BOXES, pack_boxes
 from mavsim.scene.schema import Scene
+from mavsim.world.world import CameraPose
 from transport.frames import assemble_frame
 from transport.messages import Detections as DetectionsMessage
 from transport.messages import FrameChunk, Volunteer
@@ -46,6 +50,8 @@ class EgoStep:
     fused: WorldDetections = field(default_factory=WorldDetections.empty)
     selection: SelectionResult | None = None
     candidates: tuple[str, ...] = ()
+    scores: dict[str, float] = field(default_factory=dict)
+    """Each candidate's objective as the only helper (lower is better; coverage: higher)."""
     selected: tuple[str, ...] = ()
     allocation: AllocationResult | None = None
     requested: bool = False
@@ -122,24 +128,30 @@ class EgoAgent(AgentBehaviour):
         parts = []
         if detections:
             step.own = detections[0]
-            step.own_world = WorldDetections.from_boxes(
-                detections[0].boxes_xyxy_px, detections[0].scores, pose, cam, 0
+            step.own_world = self._roi(
+                WorldDetections.from_boxes(
+                    detections[0].boxes_xyxy_px, detections[0].scores, pose, cam, 0
+                ),
+                pose,
             )
             parts.append(step.own_world)
         for m in inbox:
             if isinstance(m, DetectionsMessage) and m.sender in self.selected:
-                wd = from_message(m, _index(m.sender), cam=cam)
+                wd = self._roi(from_message(m, agent_index(m.sender), cam=cam), pose)
                 step.received[m.sender] = wd
                 parts.append(wd)
         for j, (sender, chunks) in enumerate(self._frames, start=1):
             if j < len(detections) and sender in self.selected:
                 d = detections[j]
-                wd = WorldDetections.from_boxes(
-                    d.boxes_xyxy_px,
-                    d.scores,
-                    pose_from_camera_state(chunks[0].camera),
-                    cam,
-                    _index(sender),
+                wd = self._roi(
+                    WorldDetections.from_boxes(
+                        d.boxes_xyxy_px,
+                        d.scores,
+                        pose_from_camera_state(chunks[0].camera),
+                        cam,
+                        agent_index(sender),
+                    ),
+                    pose,
                 )
                 step.received[sender] = wd
                 parts.append(wd)
@@ -149,24 +161,17 @@ class EgoAgent(AgentBehaviour):
             ego_xy_m=np.array([pose.x_m, pose.y_m]),
         )
         step.fused = fused
-        rows = np.concatenate(
-            [
-                fused.foot_xy_m,
-                fused.height_m[:, None],
-                fused.width_m[:, None],
-                fused.score[:, None],
-            ],
-            axis=1,
-        )
-        rows[:, 2:4] = np.clip(rows[:, 2:4], 0.0, 5.0)
-        rows[:, 4] = np.clip(rows[:, 4], 0.0, 1.0)
-        action["fused"], action["n_fused"] = pack_boxes(rows)
+        action["fused"], action["n_fused"] = pack_boxes(world_rows(fused))
         step.selected = self.selected
         return action
 
+    def _roi(self, wd: WorldDetections, pose: CameraPose) -> WorldDetections:
+        """Only what lies in the ego's region of interest (``episode.roi_ahead_m``)."""
+        return wd.take(np.flatnonzero(in_roi(wd.foot_xy_m, pose, self.scene.episode.roi_ahead_m)))
+
     # ---- selection and allocation -----------------------------------------------------------
     def _decide(self, obs: dict[str, Any], action: dict[str, Any], step: EgoStep) -> None:
-        names = sorted(self.volunteers, key=_index)
+        names = sorted(self.volunteers, key=agent_index)
         step.candidates = tuple(names)
         if not names:
             self.selected = ()
@@ -176,6 +181,10 @@ class EgoAgent(AgentBehaviour):
         result = select(problem, self.policy.solver, rng=self.rng)
         chosen = [names[i] for i in result.selected]
         step.selection = result
+        step.scores = {
+            name: float(evaluate_selection(problem, np.arange(len(names)) == i))
+            for i, name in enumerate(names)
+        }
         self.selected = tuple(chosen)
         action["decide"] = 1
         objective = result.objective if math.isfinite(result.objective) else 0.0
@@ -185,7 +194,7 @@ class EgoAgent(AgentBehaviour):
         alloc = self._allocate(obs, chosen)
         step.allocation = alloc
         for name, w, p in zip(chosen, alloc.rbs, alloc.power_dbm, strict=True):
-            i = _index(name) - 1
+            i = agent_index(name) - 1
             action["select"][i] = 1
             action["rbs"][i] = int(w)
             action["power_dbm"][i] = float(p)
@@ -251,12 +260,7 @@ class EgoAgent(AgentBehaviour):
         for m in inbox:
             if isinstance(m, FrameChunk):
                 groups.setdefault((m.sender, m.frame_id), []).append(m)
-        return sorted(((s, c) for (s, _f), c in groups.items()), key=lambda sc: _index(sc[0]))
-
-
-def _index(name: str) -> int:
-    """Agent index: 0 for the ego, k for vehicle_k."""
-    return 0 if name == "ego" else int(name.rsplit("_", 1)[1])
+        return sorted(((s, c) for (s, _f), c in groups.items()), key=lambda sc: agent_index(sc[0]))
 
 
 __all__ = ["MAX_BOXES", "EgoAgent", "EgoStep"]

@@ -21,11 +21,11 @@ from pettingzoo import ParallelEnv
 
 from mavsim.env import spaces as sp
 from mavsim.env.radio import MessageFate, Radio
+from mavsim.env.roi import in_roi
 from mavsim.metrics import match_bev
 from mavsim.scene.schema import Scene
 from mavsim.seeding import rng_for
 from mavsim.sensors import Renderer
-from mavsim.sensors.geometry import backproject_boxes
 from mavsim.sensors.renderer import Frame
 from mavsim.world import World
 from mavsim.world.world import CameraPose
@@ -148,7 +148,6 @@ class CooperativePerceptionEnv(ParallelEnv):
         self.world = World.from_scene(scene)
         self._renderer = Renderer(self.world, rng_for(self._seed, "render"))
         self._vehicle = {a: self.world.agent_vehicle(a) for a in self.possible_agents}
-        self._pose_rng = rng_for(self._seed, "reserved")
         self._pathloss = self._link_model()
         self._bus = self._make_bus()
         self._radio = Radio(
@@ -231,19 +230,19 @@ class CooperativePerceptionEnv(ParallelEnv):
         return self._radio.counts() if self._radio is not None else {}
 
     def roi_truth(self) -> dict[str, np.ndarray]:
-        """Pedestrians in the ego's region of interest at the current step, whether or not
-        anyone sees them: ``index``, ``feet_xy_m`` (p, 2), ``height_m``, ``range_m`` (from the
+        """Pedestrians in the ego's region of interest at the current step (``in_roi``: ahead of
+        its camera, at a distance within ``episode.roi_ahead_m``), whether or not anyone sees
+        them: ``index``, ``feet_xy_m`` (p, 2), ``height_m``, ``range_m`` (from the
         ego's camera), and in the ego's image ``image_box_xyxy_px`` (NaN rows when outside it)."""
         world = self.world
         assert world is not None
         t = self.t_s
         pose = world.camera_pose(0, t)
         s, lat = world.pedestrians.at(t)
-        lo, hi = self.scene.episode.roi_ahead_m
-        ahead = s - pose.s_m
-        idx = np.flatnonzero((ahead >= lo) & (ahead <= hi))
-        x, y, _ = world.road.to_world(s[idx], lat[idx])
-        feet = np.stack([x, y], axis=1)
+        x, y, _ = world.road.to_world(s, lat)
+        all_feet = np.stack([x, y], axis=1)
+        idx = np.flatnonzero(in_roi(all_feet, pose, self.scene.episode.roi_ahead_m))
+        feet = all_feet[idx]
         boxes = np.full((idx.size, 4), np.nan)
         truth = self.frames[EGO].pedestrians
         where = {int(p): i for i, p in enumerate(truth.index)}
@@ -546,8 +545,10 @@ class CooperativePerceptionEnv(ParallelEnv):
             return
         cam = CameraState(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, pose.pitch_rad)
         if share == sp.SHARE_DETECTIONS:
-            rows = sp.boxes_from_action(act["boxes"], int(act["n_boxes"]))
-            msg_objects, msg_boxes = self._world_objects(rows, pose)
+            msg_objects, msg_boxes = self._message_rows(
+                sp.boxes_from_action(act["boxes"], int(act["n_boxes"])),
+                sp.objects_from_action(act["objects"], int(act["n_objects"])),
+            )
             det_holder: list[Detections] = []
 
             def build(seq: int) -> Detections:
@@ -588,43 +589,20 @@ class CooperativePerceptionEnv(ParallelEnv):
                     g.rbs,
                 )
 
-    def _world_objects(
-        self, rows: np.ndarray, pose: CameraPose
+    @staticmethod
+    def _message_rows(
+        boxes: np.ndarray, objects: np.ndarray
     ) -> tuple[tuple[WorldObject, ...], tuple[ImageBox, ...]]:
-        """A helper's boxes as world objects (back-projected through its pose, with the
-        scene's pose noise) and as image boxes."""
-        ep = self.scene.episode
-        if ep.pose_noise_m > 0 or ep.pose_noise_deg > 0:
-            dx, dy = self._pose_rng.normal(0.0, ep.pose_noise_m, 2)
-            dyaw = self._pose_rng.normal(0.0, math.radians(ep.pose_noise_deg))
-            pose = CameraPose(
-                pose.x_m + dx,
-                pose.y_m + dy,
-                pose.z_m,
-                pose.yaw_rad + dyaw,
-                pose.pitch_rad,
-                pose.s_m,
-                pose.l_m,
-            )
-        boxes = tuple(
+        """A helper's shared rows as the message's world objects and image boxes."""
+        objs = tuple(
+            WorldObject(LABEL, float(o[0]), float(o[1]), float(o[2]), float(o[3]), float(o[4]))
+            for o in objects
+        )
+        imgs = tuple(
             ImageBox(LABEL, float(b[0]), float(b[1]), float(b[2]), float(b[3]), float(b[4]))
-            for b in rows
+            for b in boxes
         )
-        if rows.shape[0] == 0:
-            return (), boxes
-        est = backproject_boxes(rows[:, :4], pose, self.scene.camera)
-        objects = tuple(
-            WorldObject(
-                LABEL,
-                float(est.foot_xy_m[i, 0]),
-                float(est.foot_xy_m[i, 1]),
-                float(est.height_m[i]),
-                float(est.width_m[i]),
-                float(rows[i, 4]),
-            )
-            for i in np.flatnonzero(est.valid)
-        )
-        return objects, boxes
+        return objs, imgs
 
     def _reward(self, ego_action: dict[str, Any] | None) -> float:
         """F1 of the ego's fused detections vs its region of interest (BEV), on this step."""

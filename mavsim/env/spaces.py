@@ -7,8 +7,10 @@ Volunteer message from each vehicle_k. A helper adds ``status`` (5,): request_pe
 selected, grant_power_dbm, grant_rbs, grant_steps_left.
 
 Actions: a helper's ``volunteer`` (answer a pending RequestForHelp), ``share`` (0 nothing,
-1 detections, 2 frame; only with a valid grant), and the detections it shares as ``boxes``
-(MAX_BOXES, 5: x1, y1, x2, y2 px, score) of which the first ``n_boxes`` count. The ego's
+1 detections, 2 frame; only with a valid grant), and the detections it shares: ``boxes``
+(MAX_BOXES, 5: x1, y1, x2, y2 px, score) of which the first ``n_boxes`` count, and the same
+detections on the ground as ``objects`` (MAX_BOXES, 5: foot x_m, y_m, height_m, width_m, score;
+the first ``n_objects`` count), back-projected by the helper through its own (noisy) pose. The ego's
 ``request`` (broadcast RequestForHelp), ``decide`` (send Selection and Grants now), ``select``
 (N,) 0/1, ``rbs`` (N,) and ``power_dbm`` (N,) of the grants, ``objective`` (the selection's
 value, reported in the Selection message), and its fused detections ``fused``
@@ -71,6 +73,8 @@ def action_space(scene: Scene, ego: bool) -> spaces.Dict:
                     np.tile(np.array([side, side, side, side, 1.0], np.float32), (MAX_BOXES, 1)),
                     dtype=np.float32,
                 ),
+                "n_objects": spaces.Discrete(MAX_BOXES + 1),
+                "objects": _world_rows(),
             }
         )
     n = scene.cp.volunteers
@@ -84,12 +88,17 @@ def action_space(scene: Scene, ego: bool) -> spaces.Dict:
             "power_dbm": spaces.Box(r.p_min_dbm, r.p_max_dbm, (n,), np.float32),
             "objective": spaces.Box(-BIG, BIG, (1,), np.float32),
             "n_fused": spaces.Discrete(MAX_BOXES + 1),
-            "fused": spaces.Box(
-                np.tile(np.array([-BIG, -BIG, 0.0, 0.0, 0.0], np.float32), (MAX_BOXES, 1)),
-                np.tile(np.array([BIG, BIG, 5.0, 5.0, 1.0], np.float32), (MAX_BOXES, 1)),
-                dtype=np.float32,
-            ),
+            "fused": _world_rows(),
         }
+    )
+
+
+def _world_rows() -> spaces.Box:
+    """(MAX_BOXES, 5) world detections: foot x_m, y_m, height_m, width_m, score."""
+    return spaces.Box(
+        np.tile(np.array([-BIG, -BIG, 0.0, 0.0, 0.0], np.float32), (MAX_BOXES, 1)),
+        np.tile(np.array([BIG, BIG, 5.0, 5.0, 1.0], np.float32), (MAX_BOXES, 1)),
+        dtype=np.float32,
     )
 
 
@@ -98,6 +107,12 @@ def boxes_from_action(boxes: np.ndarray, n: int) -> np.ndarray:
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)[: max(0, min(int(n), MAX_BOXES))]
     ok = np.isfinite(b).all(axis=1) & (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
     return b[ok]
+
+
+def objects_from_action(rows: np.ndarray, n: int) -> np.ndarray:
+    """The first ``n`` finite rows of a (MAX_BOXES, 5) world-detection array."""
+    b = np.asarray(rows, dtype=np.float64).reshape(-1, 5)[: max(0, min(int(n), MAX_BOXES))]
+    return b[np.isfinite(b).all(axis=1)]
 
 
 def pack_boxes(rows: np.ndarray) -> tuple[np.ndarray, int]:
