@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from agents.behaviour.base import agent_index
-from agents.fusion import WorldDetections, from_message
+from agents.fusion import WorldDetections, from_message, fuse
 from mavsim.env import EGO, CooperativePerceptionEnv, vehicle_roles
 from mavsim.env.roi import in_roi
 from mavsim.errors import UserError
@@ -161,6 +161,7 @@ class Episode:
             self._log_static()
         ego_t, coop_t = Tallies(), Tallies()
         helper_t: dict[str, Tallies] = {}
+        pair_t: dict[str, Tallies] = {}
         selections: list[dict[str, Any]] = []
         lost: dict[str, int] = {}
         fates_total = fates_ok = 0
@@ -201,6 +202,16 @@ class Episode:
                     ).items()
                 }
             )
+            # the ego with each helper whose detections arrived (the paper's EGO+Hk rows)
+            for h, wd in ego_step.received.items():
+                pair = fuse(
+                    [own, wd],
+                    scene.episode.fusion,
+                    ego_xy_m=np.array(ego_xy),
+                )
+                pair_t.setdefault(h, Tallies()).add(
+                    self._in_ego_image(pair, ego_pose), pair.foot_xy_m, pair.score, truth, ego_xy
+                )
             if ego_step.selection is not None or ego_step.candidates:
                 res = ego_step.selection
                 selections.append(
@@ -280,6 +291,7 @@ class Episode:
             "ego_only": ego_t.summary(),
             "cooperative": coop_t.summary(),
             "helpers": {h: helper_t[h].summary() for h in sorted(helper_t, key=_agent_key)},
+            "ego_plus": {h: pair_t[h].summary() for h in sorted(pair_t, key=_agent_key)},
             "packet_delivery_ratio": _r(counts.get("packets_delivered", 0) / received)
             if received
             else None,
