@@ -151,7 +151,16 @@ class Episode:
         }
         self.recorder = recorder
 
-    def run(self, progress: Callable[[int], None] | None = None) -> EpisodeResult:
+    def run(
+        self,
+        progress: Callable[[int], None] | None = None,
+        observer: Callable[[int, CooperativePerceptionEnv, dict[str, Any], Any], None]
+        | None = None,
+    ) -> EpisodeResult:
+        """Run the episode. ``progress(k)`` is called after each step; ``observer(k, env,
+        actions, ego_step)`` right after ``env.step`` (``env.last_log`` holds the step's radio
+        log) for tests and tools. The summary holds no timing, so equal seeds give equal
+        summaries; timing is in ``EpisodeResult.wall_s``."""
         scene, env = self.scene, self.env
         t0 = time.perf_counter()
         obs, infos = env.reset(seed=scene.seed)
@@ -221,7 +230,6 @@ class Episode:
                         "selected": list(ego_step.selected),
                         "objective": None if res is None else _r(res.objective, 6),
                         "status": None if res is None else res.status,
-                        "solve_ms": None if res is None else _r(res.time_s * 1e3, 3),
                         "allocation": None
                         if ego_step.allocation is None
                         else {
@@ -235,6 +243,8 @@ class Episode:
             obs, _rew, _term, _trunc, infos = env.step(actions)
             log = env.last_log
             assert log is not None
+            if observer is not None:
+                observer(k, env, actions, ego_step)
             # each helper alone: what it sent this step, seen from the ego
             for h, msg in log.shared.items():
                 helpers_ever.add(h)

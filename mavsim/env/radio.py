@@ -136,7 +136,10 @@ class Radio:
 
     def settle(self) -> bool:
         """Wait until every link has received every packet the others published; False if
-        ``settle_timeout_s`` passed first (late packets then arrive at a later step)."""
+        ``settle_timeout_s`` passed first (late packets then arrive at a later step). A
+        synchronous bus has nothing in flight: it returns at once."""
+        if self.bus.synchronous:
+            return True
         total = sum(self._published.values())
         deadline = time.monotonic() + self.settle_timeout_s
         while True:

@@ -19,7 +19,13 @@ class Subscription(abc.ABC):
 
 
 class Bus(abc.ABC):
-    """Publish/subscribe of opaque bytes on key expressions; context-managed."""
+    """Publish/subscribe of opaque bytes on key expressions; context-managed.
+
+    ``synchronous`` buses deliver every publish to its subscribers before ``publish`` returns
+    (nothing is in flight afterwards); others (zenoh) deliver from their own threads.
+    """
+
+    synchronous: bool = False
 
     @abc.abstractmethod
     def publish(self, key: str, payload: bytes) -> None:

@@ -23,6 +23,8 @@ class InProcessBus(Bus):
     delivery order is a pure function of the call order.
     """
 
+    synchronous = True
+
     def __init__(self) -> None:
         self._subs: list[_InProcessSubscription] = []
         self._queue: deque[tuple[str, bytes]] = deque()

@@ -1,0 +1,215 @@
+"""Agent behaviour in whole episodes: the real env, detector, radio, optimisers and recorder."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+
+from agents.perception.centernet import TinyCenterNetDetector
+from mavsim.env import make_aec_env, make_env
+from mavsim.episode import Episode
+from mavsim.recorder import Recorder, read_recording, verify_rrd
+from mavsim.scene import load_scene
+from transport.bus.inprocess import InProcessBus
+from transport.bus.keys import key_matches
+
+# a 3-interval episode: T = 1 s = 10 steps, decisions at steps 3, 13, 23
+SHORT = {"episode.steps": 30, "cp.interval_s": 1.0}
+FOG_SEEDS = (1, 2, 3)
+
+
+@pytest.fixture(scope="module")
+def detector() -> TinyCenterNetDetector:
+    return TinyCenterNetDetector()
+
+
+@dataclass
+class Trace:
+    """What an observer saw, step by step."""
+
+    shared: list[set[str]] = field(default_factory=list)
+    valid_grants: list[set[str]] = field(default_factory=list)
+    sends: list[dict[str, list[tuple[str, float, int]]]] = field(default_factory=list)
+    grants: list[dict[str, tuple[float, int]]] = field(default_factory=list)
+    received: list[set[str]] = field(default_factory=list)
+    fused_sources: list[set[int]] = field(default_factory=list)
+    decisions: list[int] = field(default_factory=list)
+
+    def __call__(self, k: int, env: Any, actions: dict[str, Any], ego_step: Any) -> None:
+        log = env.last_log
+        self.shared.append(set(log.shared))
+        # grants as they stood when the helpers acted (step k, before this step's deliveries)
+        self.sends.append(log.sent)
+        self.received.append(set(ego_step.received))
+        self.fused_sources.append({int(s) for s in ego_step.fused.source})
+        if int(actions["ego"]["decide"]) == 1:
+            self.decisions.append(k)
+
+
+def _run(overrides: dict[str, Any], detector, bus_factory=None, recorder=None):
+    scene = load_scene("foggy_highway", {**SHORT, **overrides})
+    trace = Trace()
+    grants: list[dict[str, tuple[float, int]]] = []
+    episode = Episode(scene, recorder=recorder, bus_factory=bus_factory, detector=detector)
+    env = episode.env
+
+    def observer(k, env_, actions, ego_step):
+        trace(k, env_, actions, ego_step)
+
+    # record the grants each helper held when it acted: wrap env._act_helper's view
+    original = env._act
+
+    def act(k, actions, log):
+        grants.append(
+            {
+                h: (env.grant_state(h).power_dbm, env.grant_state(h).rbs)
+                for h in env.possible_agents[1:]
+                if env.grant_state(h).valid(k)
+            }
+        )
+        original(k, actions, log)
+
+    env._act = act
+    result = episode.run(observer=observer)
+    trace.grants = grants
+    return result, trace
+
+
+@pytest.fixture(scope="module")
+def proposed(detector):
+    return _run({"seed": 1}, detector)
+
+
+def test_parallel_api_and_seed_tests_pass():
+    parallel_api_test(make_env("foggy_highway", episode__steps=8), num_cycles=8)
+    parallel_seed_test(lambda: make_env("foggy_highway", episode__steps=5), num_cycles=5)
+
+
+def test_aec_api_test_passes():
+    api_test(make_aec_env("foggy_highway", episode__steps=4), num_cycles=4)
+
+
+def test_spaces_are_cached_and_observations_fit(detector):
+    env = make_env("foggy_highway", episode__steps=3)
+    obs, infos = env.reset(seed=4)
+    for a in env.possible_agents:
+        assert env.observation_space(a) is env.observation_space(a)
+        assert env.action_space(a) is env.action_space(a)
+        assert env.observation_space(a).contains(obs[a]), a
+        assert infos[a]["step"] == 0
+    assert obs["ego"]["image"].dtype == np.uint8
+    assert env.render().shape == (320, 480, 3)
+    env.close()
+
+
+def test_unselected_helpers_send_no_detections(proposed):
+    result, trace = proposed
+    assert any(trace.shared), "no helper ever shared: the test would prove nothing"
+    for k, (shared, held) in enumerate(zip(trace.shared, trace.grants, strict=True)):
+        assert shared <= set(held), f"step {k}: {shared - set(held)} shared without a grant"
+    used = set(result.summary["helpers_used"])
+    chosen = {h for s in result.summary["selections"] for h in s["selected"]}
+    assert used <= chosen
+
+
+def test_selected_helpers_transmit_with_their_grant(proposed):
+    _result, trace = proposed
+    checked = 0
+    for k, (sends, held) in enumerate(zip(trace.sends, trace.grants, strict=True)):
+        for agent, messages in sends.items():
+            for kind, power_dbm, rbs in messages:
+                if kind == "Detections":
+                    assert (power_dbm, rbs) == held[agent], f"step {k} {agent}"
+                    checked += 1
+    assert checked > 10
+
+
+def test_grants_respect_the_budget(proposed):
+    result, _trace = proposed
+    scene = load_scene("foggy_highway")
+    for s in result.summary["selections"]:
+        alloc = s["allocation"]
+        if alloc is None:
+            continue
+        assert sum(alloc["rbs"]) <= scene.radio.total_rbs
+        p_mw = sum(10 ** (p / 10) for p in alloc["power_dbm"])
+        assert p_mw <= scene.radio.total_power_mw * (1 + 1e-6)
+        assert all(
+            scene.radio.p_min_dbm - 1e-9 <= p <= scene.radio.p_max_dbm + 1e-9
+            for p in alloc["power_dbm"]
+        )
+
+
+def test_ego_reselects_every_interval(proposed):
+    result, trace = proposed
+    assert trace.decisions == [3, 13, 23]
+    assert [s["step"] for s in result.summary["selections"]] == [3, 13, 23]
+    for s in result.summary["selections"]:
+        assert len(s["selected"]) == 3
+        assert set(s["selected"]) <= set(s["volunteers"])
+
+
+def test_a_helper_whose_messages_are_all_lost_contributes_nothing(detector):
+    base, base_trace = _run({"seed": 1}, detector)
+    victim = base.summary["helpers_used"][0]
+    index = int(victim.rsplit("_", 1)[1])
+
+    class LosingBus(InProcessBus):
+        """Loses everything the victim transmits (its radio is dead)."""
+
+        def publish(self, key: str, payload: bytes) -> None:
+            if key_matches(f"mavsim/*/{victim}/**", key):
+                return
+            super().publish(key, payload)
+
+    result, trace = _run({"seed": 1}, detector, bus_factory=LosingBus)
+    assert all(victim not in r for r in trace.received)
+    assert all(index not in s for s in trace.fused_sources)
+    assert all(victim not in s["volunteers"] for s in result.summary["selections"])
+    assert victim not in result.summary["ego_plus"]
+    # and it changed something: the victim was a real contributor in the base run
+    assert any(victim in r for r in base_trace.received)
+
+
+def test_proposed_helpers_raise_recall_in_fog(detector):
+    gains = []
+    for seed in FOG_SEEDS:
+        coop, _ = _run({"seed": seed}, detector)
+        alone, _ = _run({"seed": seed, "episode.policy": "ego-only"}, detector)
+        s_alone = alone.summary
+        assert s_alone["cooperative"] == s_alone["ego_only"], "ego-only must fuse nothing"
+        assert s_alone["ego_only"]["recall"] == coop.summary["ego_only"]["recall"]
+        gains.append(coop.summary["cooperative"]["recall"] - s_alone["ego_only"]["recall"])
+    assert all(g > 0 for g in gains), (
+        f"recall gain proposed - ego-only per seed {FOG_SEEDS}: {gains}"
+    )
+
+
+def test_same_seed_same_summary(detector, proposed):
+    again, _ = _run({"seed": 1}, detector)
+    a = json.dumps(proposed[0].summary, sort_keys=True)
+    b = json.dumps(again.summary, sort_keys=True)
+    assert a == b
+
+
+def test_recording_holds_every_step_of_every_participating_agent(detector, tmp_path):
+    path = tmp_path / "episode.rrd"
+    recorder = Recorder(path, recording_id="test-episode")
+    _result, trace = _run({"seed": 1, "episode.steps": 16}, detector, recorder=recorder)
+    recorder.close()
+    ok, out = verify_rrd(path)
+    assert ok, out
+    summary = read_recording(path)
+    assert summary.steps == 16
+    assert list(summary.image_steps["ego"]) == list(range(16))
+    assert list(summary.detection_steps["ego"]) == list(range(16))
+    for k, shared in enumerate(trace.shared):
+        for h in shared:
+            assert k in summary.image_steps[h], (h, k)
+            assert k in summary.detection_steps[h], (h, k)
+    assert "cooperative/f1" in summary.metrics
