@@ -28,6 +28,7 @@ from mavsim import __version__
 from mavsim.allocate_cli import allocate_command
 from mavsim.bench import bench_app
 from mavsim.bench_allocation import bench_allocation_command
+from mavsim.bench_episode import bench_episode_command
 from mavsim.bench_selection import bench_selection_command
 from mavsim.bench_transport import bench_transport_command
 from mavsim.channel_cli import channel_command
@@ -225,6 +226,7 @@ bench_app.command("transport")(bench_transport_command)
 app.command("allocate")(allocate_command)
 bench_app.command("allocation")(bench_allocation_command)
 app.command("inspect")(inspect_command)
+bench_app.command("episode")(bench_episode_command)
 bench_app.command("selection")(bench_selection_command)
 
 

@@ -102,6 +102,9 @@ class EpisodeResult:
     recording: Path | None
     wall_s: float
     per_step: list[dict[str, float]]
+    timing_s: dict[str, float] = field(default_factory=dict)
+    """Seconds by phase: detect, agents (behaviours, fusion, optimisers), env (radio and
+    rendering), metrics, record."""
 
 
 def _split(items: list[Any], sizes: list[int]) -> list[list[Any]]:
@@ -181,13 +184,22 @@ class Episode:
         dt = scene.cp.dt_s
         helpers_ever: set[str] = set()
         roi = scene.episode.roi_ahead_m
+        timing = dict.fromkeys(("detect", "agents", "env", "metrics", "record"), 0.0)
+        images = 0
         for k in range(scene.episode.steps):
             agents = list(env.agents)
+            c0 = time.perf_counter()
             wanted = [self.behaviours[a].images_to_detect(obs[a], infos[a]) for a in agents]
             batch = [im for w in wanted for im in w]
+            c1 = time.perf_counter()
             dets = self.detector.detect(batch) if batch else []
+            c2 = time.perf_counter()
             per_agent = dict(zip(agents, _split(dets, [len(w) for w in wanted]), strict=True))
             actions = {a: self.behaviours[a].act(obs[a], infos[a], per_agent[a]) for a in agents}
+            c3 = time.perf_counter()
+            timing["detect"] += c2 - c1
+            timing["agents"] += (c1 - c0) + (c3 - c2)
+            images += len(batch)
             ego_step = self.behaviours[EGO].last
             truth = env.roi_truth()
             ego_pose = env.pose(EGO)
@@ -240,7 +252,11 @@ class Episode:
                         },
                     }
                 )
+            c4 = time.perf_counter()
+            timing["metrics"] += c4 - c3
             obs, _rew, _term, _trunc, infos = env.step(actions)
+            c5 = time.perf_counter()
+            timing["env"] += c5 - c4
             log = env.last_log
             assert log is not None
             if observer is not None:
@@ -277,10 +293,13 @@ class Episode:
             row["helpers"] = float(len(ego_step.selected))
             row["energy_j"] = energy_j
             per_step.append(row)
+            c6 = time.perf_counter()
+            timing["metrics"] += c6 - c5
             if self.recorder is not None:
                 self._log_step(
                     k, frames, per_agent, truth, ego_step, fused_boxes, log, link_ok, row
                 )
+                timing["record"] += time.perf_counter() - c6
             if progress is not None:
                 progress(k)
         counts = env.radio_counts()
@@ -313,7 +332,8 @@ class Episode:
             "selections": selections,
             "helpers_used": sorted(helpers_ever, key=_agent_key),
         }
-        return EpisodeResult(summary, None, wall, per_step)
+        timing["images_detected"] = float(images)
+        return EpisodeResult(summary, None, wall, per_step, timing)
 
     # ---- helpers -------------------------------------------------------------------------
     def _in_ego_image(self, wd: WorldDetections, ego_pose: Any) -> np.ndarray:

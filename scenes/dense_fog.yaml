@@ -78,3 +78,34 @@ cp:                               # the cooperative-perception session
   select: 3                       # M helpers selected (M <= N)
   interval_s: 2.0                 # s, CP interval T
   dt_s: 0.1                       # s, time step
+
+radio:                            # the C-V2X sidelink (transport/cv2x) and the ego's budget
+  combination: independent        # PDR = prod(1 - delta_k) | paper: 1 - delta_COL delta_SEN
+  collision_model: gonzalez_martin  # SPS collisions by distance | paper: 1 - (1 - 1/w_T)^(M-1)
+  pathloss_model: winner_b1       # winner_b1 | generic (10 gamma log10 d + L0)
+  ideal: false                    # true: perfect communication, nothing is lost
+  control_power_dbm: 23.0         # dBm, RequestForHelp / Volunteer / Selection / Grant
+  control_rbs: 10                 # resource blocks of control messages
+  total_rbs: 50                   # w_T, resource blocks shared out to the helpers
+  total_power_mw: 600.0           # P_T, mW, total helper power budget
+  p_min_dbm: 0.0                  # dBm, helper power floor
+  p_max_dbm: 23.0                 # dBm, helper power cap
+  min_rbs: 1                      # w_min, blocks per helper
+  allocation: paper               # paper (Dinkelbach + Frank-Wolfe) | uniform | random
+  jpeg_quality: 70                # shared frames (episode.share: frames)
+
+episode:                          # one run of `mavsim run`
+  steps: 100                      # steps of cp.dt_s (10 s)
+  policy: proposed                # proposed | coverage | exact | random | proximity | min-velocity | all | ego-only
+  share: detections               # detections (late fusion) | frames (the ego detects on helper images)
+  fusion: nms                     # nms | vote | union, in bird's-eye view
+  trigger_fog_below_m: 1000.0     # m, ask for help when the fog optical range is below (null: always)
+  volunteer_deadline_steps: 2     # steps the ego waits for Volunteer answers
+  roi_ahead_m: [5.0, 150.0]       # m, the ego's region of interest ahead of its camera
+  pose_noise_m: 0.0               # m, std of a helper's position error (back-projection)
+  pose_noise_deg: 0.0             # deg, std of a helper's heading error
+  transport: inprocess            # inprocess | zenoh (loopback peer)
+  agents:                         # classes by import path package.module:Class
+    ego: agents.behaviour.ego:EgoAgent
+    helper: agents.behaviour.helper:HelperAgent
+    detector: agents.perception.centernet:TinyCenterNetDetector

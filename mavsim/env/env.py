@@ -156,6 +156,7 @@ class CooperativePerceptionEnv(ParallelEnv):
             self.possible_agents,
             self._make_link,
             self._position_at,
+            hub=EGO,
         )
         self.agents = list(self.possible_agents)
         self.step_count = 0

@@ -62,6 +62,9 @@ class Radio:
         make_link: builds an agent's ``LossyLink`` on the bus.
         position_at: the receivers' positions by step.
         settle_timeout_s: how long ``settle`` waits for stragglers before giving up.
+        hub: when set, the other agents listen to the hub only (helpers need nothing from
+            each other: the protocol is ego <-> helper), which saves decoding every helper's
+            packets at every other helper; None: everyone hears everyone.
     """
 
     def __init__(
@@ -72,10 +75,12 @@ class Radio:
         make_link: Callable[[str], LossyLink],
         position_at: PositionAt,
         settle_timeout_s: float = 2.0,
+        hub: str | None = None,
     ) -> None:
         self.bus, self.run, self.agents = bus, run, list(agents)
         self.links = {a: make_link(a) for a in self.agents}
         self.settle_timeout_s = settle_timeout_s
+        self.hub = hub
         self._lock = threading.Lock()
         self._inbox: dict[str, list[Message]] = {a: [] for a in self.agents}
         self._delivered: set[tuple[str, str, int]] = set()  # (receiver, sender, seq)
@@ -84,9 +89,10 @@ class Radio:
         self._drop_marks = {a: 0 for a in self.agents}
         self._subs: list[Subscription] = []
         for a in self.agents:
+            heard = "*" if hub is None or a == hub else hub
             self._subs.append(
                 self.links[a].subscribe(
-                    f"mavsim/{run}/*/**",
+                    f"mavsim/{run}/{heard}/**",
                     self._handler(a),
                     lambda step, a=a: position_at(a, step),
                 )
@@ -144,13 +150,18 @@ class Radio:
         deadline = time.monotonic() + self.settle_timeout_s
         while True:
             if all(
-                self.links[a].counts["packets_received"] >= total - self._published[a]
+                self.links[a].counts["packets_received"] >= self._expected(a, total)
                 for a in self.agents
             ):
                 return True
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.0002)
+
+    def _expected(self, agent: str, total: int) -> int:
+        if self.hub is None or agent == self.hub:
+            return total - self._published[agent]
+        return self._published[self.hub]
 
     def collect(self) -> tuple[dict[str, list[Message]], list[MessageFate]]:
         """Drain the inboxes; the fates of the messages sent since the last call."""
