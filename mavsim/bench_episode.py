@@ -41,7 +41,7 @@ def run_episode_benchmark(
 
     threads = cores_available()
     torch.set_num_threads(threads)
-    from mavsim.episode import load_class
+    from mavsim.hosts import load_class
 
     scene = load_scene(scene_name, {"episode.steps": steps})
     detector = load_class(scene.episode.agents.detector, "detector")()
@@ -123,6 +123,5 @@ def bench_episode_command(
     Console().print(table)
     Console().print(
         f"floors: >= {FLOOR_AGENT_STEPS_PER_S:.0f} agent-steps/s, recording <= "
-        f"{FLOOR_RECORD_SHARE:.0%} of the episode: "
-        + ("met" if out["meets_floors"] else "NOT met")
+        f"{FLOOR_RECORD_SHARE:.0%} of the episode: " + ("met" if out["meets_floors"] else "NOT met")
     )

@@ -37,6 +37,7 @@ from mavsim.detector_cli import (
     eval_detector_command,
     train_detector_command,
 )
+from mavsim.distributed.cli import agent_command
 from mavsim.errors import UserError
 from mavsim.inspect_cli import inspect_command
 from mavsim.render_cli import gallery_command, render_command
@@ -227,6 +228,7 @@ app.command("allocate")(allocate_command)
 bench_app.command("allocation")(bench_allocation_command)
 app.command("inspect")(inspect_command)
 bench_app.command("episode")(bench_episode_command)
+app.command("agent")(agent_command)
 bench_app.command("selection")(bench_selection_command)
 
 

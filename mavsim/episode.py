@@ -8,7 +8,6 @@ behaviours and detector named by import path in the scene (``episode.agents``), 
 
 from __future__ import annotations
 
-import importlib
 import math
 import time
 from collections.abc import Callable
@@ -22,32 +21,16 @@ from agents.behaviour.base import agent_index
 from agents.fusion import WorldDetections, from_message, fuse
 from mavsim.env import EGO, CooperativePerceptionEnv, vehicle_roles
 from mavsim.env.roi import in_roi
-from mavsim.errors import UserError
+from mavsim.hosts import AgentHost, LocalAgents, load_class, make_behaviours
 from mavsim.metrics import DetectionTally, match_bev, match_boxes
 from mavsim.recorder.records import CameraRecord, MessageRecord, StepRecord
 from mavsim.scene.schema import Scene
-from mavsim.seeding import seed_streams
 from mavsim.sensors.geometry import project_pedestrians
 from transport.bus.base import Bus
 from transport.units import dbm_to_mw
 
 DATA_KINDS = ("Detections", "FrameChunk")
 SCORE_THRESHOLD = 0.0  # the detector's own threshold already applies
-
-
-def load_class(path: str, what: str) -> type:
-    """``package.module:Class`` -> the class; one-line UserError otherwise."""
-    mod_name, sep, cls_name = path.partition(":")
-    if not sep or not mod_name or not cls_name:
-        raise UserError(f"{what}: {path!r} must be an import path 'package.module:Class'")
-    try:
-        module = importlib.import_module(mod_name)
-    except ImportError as exc:
-        raise UserError(f"{what}: cannot import {mod_name!r} ({exc})") from None
-    cls = getattr(module, cls_name, None)
-    if not isinstance(cls, type):
-        raise UserError(f"{what}: {mod_name!r} has no class {cls_name!r}")
-    return cls
 
 
 @dataclass
@@ -107,14 +90,6 @@ class EpisodeResult:
     rendering), metrics, record."""
 
 
-def _split(items: list[Any], sizes: list[int]) -> list[list[Any]]:
-    out, i = [], 0
-    for n in sizes:
-        out.append(items[i : i + n])
-        i += n
-    return out
-
-
 def _r(x: Any, nd: int = 4) -> Any:
     return None if x is None else round(float(x), nd)
 
@@ -135,23 +110,16 @@ class Episode:
         recorder: Any = None,
         bus_factory: Callable[[], Bus] | None = None,
         detector: Any = None,
+        host: AgentHost | None = None,
     ) -> None:
         self.scene = scene
         self.env = CooperativePerceptionEnv(scene, bus_factory=bus_factory)
-        spec = scene.episode.agents
-        self.detector = (
-            detector if detector is not None else load_class(spec.detector, "detector")()
-        )
-        ego_cls = load_class(spec.ego, "episode.agents.ego")
-        helper_cls = load_class(spec.helper, "episode.agents.helper")
-        rngs = [
-            np.random.default_rng(s)
-            for s in seed_streams(scene.seed)["policy"].spawn(len(self.env.possible_agents))
-        ]
-        self.behaviours = {
-            a: (ego_cls if a == EGO else helper_cls)(a, scene, rngs[i])
-            for i, a in enumerate(self.env.possible_agents)
-        }
+        if host is None:
+            spec = scene.episode.agents
+            det = detector if detector is not None else load_class(spec.detector, "detector")()
+            agents = list(self.env.possible_agents)
+            host = LocalAgents(make_behaviours(scene, agents, agents), det)
+        self.host = host
         self.recorder = recorder
 
     def run(
@@ -167,8 +135,7 @@ class Episode:
         scene, env = self.scene, self.env
         t0 = time.perf_counter()
         obs, infos = env.reset(seed=scene.seed)
-        for b in self.behaviours.values():
-            b.reset()
+        self.host.reset()
         if self.recorder is not None:
             self._log_static()
         ego_t, coop_t = Tallies(), Tallies()
@@ -187,20 +154,12 @@ class Episode:
         timing = dict.fromkeys(("detect", "agents", "env", "metrics", "record"), 0.0)
         images = 0
         for k in range(scene.episode.steps):
-            agents = list(env.agents)
-            c0 = time.perf_counter()
-            wanted = [self.behaviours[a].images_to_detect(obs[a], infos[a]) for a in agents]
-            batch = [im for w in wanted for im in w]
-            c1 = time.perf_counter()
-            dets = self.detector.detect(batch) if batch else []
-            c2 = time.perf_counter()
-            per_agent = dict(zip(agents, _split(dets, [len(w) for w in wanted]), strict=True))
-            actions = {a: self.behaviours[a].act(obs[a], infos[a], per_agent[a]) for a in agents}
+            thought = self.host.act(env, obs, infos)
+            actions, per_agent, ego_step = thought.actions, thought.detections, thought.ego
+            timing["detect"] += thought.detect_s
+            timing["agents"] += thought.think_s
+            images += thought.images
             c3 = time.perf_counter()
-            timing["detect"] += c2 - c1
-            timing["agents"] += (c1 - c0) + (c3 - c2)
-            images += len(batch)
-            ego_step = self.behaviours[EGO].last
             truth = env.roi_truth()
             ego_pose = env.pose(EGO)
             ego_xy = (ego_pose.x_m, ego_pose.y_m)
@@ -331,6 +290,7 @@ class Episode:
             "packets": {k: int(v) for k, v in sorted(counts.items())},
             "selections": selections,
             "helpers_used": sorted(helpers_ever, key=_agent_key),
+            "lost_agents": dict(sorted(self.host.lost.items(), key=lambda kv: _agent_key(kv[0]))),
         }
         timing["images_detected"] = float(images)
         return EpisodeResult(summary, None, wall, per_step, timing)

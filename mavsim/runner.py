@@ -91,6 +91,22 @@ def run_command(
         list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")
     ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
+    distributed: Annotated[
+        bool, typer.Option(help="Agents in worker processes, talking over zenoh.")
+    ] = False,
+    workers: Annotated[
+        int, typer.Option(min=0, max=64, help="Workers to start (0: start them by hand).")
+    ] = 2,
+    listen: Annotated[
+        str | None,
+        typer.Option(help="zenoh endpoint the env listens on (default loopback, free port)."),
+    ] = None,
+    zenoh_config: Annotated[
+        Path | None, typer.Option(help="zenoh JSON5 config (TLS, authentication, routers).")
+    ] = None,
+    run_id: Annotated[
+        str | None, typer.Option(help="Run id of the zenoh key space (default from the scene).")
+    ] = None,
 ) -> None:
     """Run one episode: the ego recruits helpers in fog, fuses what they share; metrics table,
     summary JSON and a Rerun recording."""
@@ -121,9 +137,28 @@ def run_command(
         console=con,
         transient=True,
     ) as progress:
-        result = run_scene(sc, record_path=record_path, progress=progress)
+        diagnostics = None
+        if distributed:
+            from mavsim.distributed.run import run_distributed
+
+            out_d = run_distributed(
+                sc,
+                record_path=record_path,
+                workers=workers,
+                listen=listen,
+                zenoh_config=str(zenoh_config) if zenoh_config else None,
+                run_id=run_id,
+                progress=progress,
+            )
+            result, diagnostics = out_d.result, out_d.diagnostics
+        else:
+            result = run_scene(sc, record_path=record_path, progress=progress)
     summary_path.parent.mkdir(parents=True, exist_ok=True)
     summary_path.write_text(json.dumps(result.summary, indent=2) + "\n")
+    if diagnostics is not None:
+        diag_path = summary_path.with_suffix(".distributed.json")
+        diag_path.write_text(json.dumps(diagnostics, indent=2) + "\n")
+        typer.echo(f"wrote {diag_path}")
     if not quiet:
         s = result.summary
         Console().print(
@@ -138,6 +173,11 @@ def run_command(
             f"{s['throughput_bps']} bit/s, helper energy {s['energy_j']} J, "
             f"helpers used {', '.join(s['helpers_used']) or 'none'}"
         )
+        if s["lost_agents"]:
+            Console().print(
+                "lost agents (first step lost): "
+                + ", ".join(f"{a} at {k}" for a, k in s["lost_agents"].items())
+            )
     typer.echo(f"wrote {summary_path}")
     if record_path is not None:
         typer.echo(f"wrote {record_path}  (open it with: rerun {record_path})")

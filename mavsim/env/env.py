@@ -125,6 +125,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         self.step_count = 0
         self.frames: dict[str, Frame] = {}
         self.last_log: StepLog | None = None
+        self._prefetched: tuple[int, dict[str, Frame]] | None = None
 
     # ---- PettingZoo API ------------------------------------------------------------------
     def observation_space(self, agent: str) -> sp.spaces.Dict:
@@ -166,6 +167,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         )
         self._volunteer_step = np.full(self.scene.cp.volunteers, -1)
         self._frame_ids = 0
+        self._prefetched = None
         self.last_log = StepLog(0)
         inbox: dict[str, list[Message]] = {a: [] for a in self.agents}
         obs = self._observe(inbox)
@@ -220,6 +222,18 @@ class CooperativePerceptionEnv(ParallelEnv):
     def t_s(self) -> float:
         """Simulation time of the current step."""
         return self.step_count * self.scene.cp.dt_s
+
+    def prefetch_frames(self) -> None:
+        """Render the next step's camera frames now (they depend on world time only, not on the
+        actions), e.g. while the agents think in other processes; ``step`` then uses them."""
+        if self.world is None or not self.agents:
+            return
+        k = self.step_count + 1
+        t = k * self.scene.cp.dt_s
+        self._prefetched = (
+            k,
+            {a: self._renderer.render_vehicle(self._vehicle[a], t) for a in self.agents},
+        )
 
     def vehicle_of(self, agent: str) -> int:
         return self._vehicle[agent]
@@ -311,7 +325,14 @@ class CooperativePerceptionEnv(ParallelEnv):
         world = self.world
         assert world is not None
         t = self.t_s
-        self.frames = {a: self._renderer.render_vehicle(self._vehicle[a], t) for a in self.agents}
+        pre = self._prefetched
+        self._prefetched = None
+        if pre is not None and pre[0] == self.step_count:
+            self.frames = {a: pre[1][a] for a in self.agents}
+        else:
+            self.frames = {
+                a: self._renderer.render_vehicle(self._vehicle[a], t) for a in self.agents
+            }
         vr = world.visual_range_m(np.array([t]))[0]
         obs: dict[str, Any] = {}
         for a in self.agents:

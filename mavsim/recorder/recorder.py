@@ -326,6 +326,18 @@ class Recorder:
         if self._steps_buffered >= self.buffer_steps:
             self.flush()
 
+    def log_worker_step(
+        self, step: int, t_s: float, worker: str, scalars: dict[str, float]
+    ) -> None:
+        """A distributed worker's own time series: ``workers/<worker>/<name>`` scalars."""
+        if self._stream is None:
+            return
+        for name, value in scalars.items():
+            self._scalar(f"workers/{worker}/{name}", int(step), float(t_s), value)
+        self._steps_buffered += 1
+        if self._steps_buffered >= self.buffer_steps:
+            self.flush()
+
     def _log_world(self, step: int, t_s: float, rec: StepRecord) -> None:
         """Vehicles, pedestrians and the ego's fused detections in 3D."""
         n = len(rec.vehicle_roles)

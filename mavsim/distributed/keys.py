@@ -1,0 +1,72 @@
+"""The zenoh key space of a distributed run: ``mavsim/<run>/...``."""
+
+from __future__ import annotations
+
+import json
+import re
+
+from mavsim.errors import UserError
+
+ENV = "env"
+_NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+
+
+def check_name(value: str, what: str) -> str:
+    """A run id or worker id: 1-64 letters, digits, '_', '.', '-' (one zenoh key chunk)."""
+    if not isinstance(value, str) or not _NAME.match(value):
+        raise UserError(f"{what}: {value!r} must be 1-64 letters, digits, '_', '.' or '-'")
+    return value
+
+
+def scene_key(run: str) -> str:
+    return f"mavsim/{run}/scene"
+
+
+def alive_key(run: str, who: str) -> str:
+    return f"mavsim/{run}/alive/{who}"
+
+
+def alive_pattern(run: str) -> str:
+    return f"mavsim/{run}/alive/*"
+
+
+def obs_key(run: str, worker: str) -> str:
+    return f"mavsim/{run}/obs/{worker}"
+
+
+def act_key(run: str, worker: str) -> str:
+    return f"mavsim/{run}/act/{worker}"
+
+
+def act_pattern(run: str) -> str:
+    return f"mavsim/{run}/act/*"
+
+
+def ctl_key(run: str) -> str:
+    return f"mavsim/{run}/ctl"
+
+
+def zenoh_config(
+    *,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    config_file: str | None = None,
+):
+    """A peer-mode zenoh config, multicast scouting off, from an optional JSON5 file whose
+    settings the given endpoints override (TLS, authentication and routers live in the file)."""
+    import zenoh
+
+    if config_file is not None:
+        try:
+            conf = zenoh.Config.from_file(config_file)
+        except Exception as exc:
+            raise UserError(f"--zenoh-config: cannot read {config_file!r} ({exc})") from None
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps("peer"))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    if listen is not None:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect is not None:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return conf

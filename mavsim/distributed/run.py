@@ -1,0 +1,128 @@
+"""``mavsim run --distributed``: the episode with its agents in worker processes."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mavsim.distributed import keys
+from mavsim.distributed.coordinator import (
+    DistributedAgents,
+    assign,
+    free_loopback_port,
+    spawn_workers,
+    stop_workers,
+)
+from mavsim.errors import UserError
+from mavsim.scene.schema import Scene
+
+
+@dataclass
+class DistributedResult:
+    """The episode result, the machinery's diagnostics and what became of the recording."""
+
+    result: Any
+    diagnostics: dict[str, Any]
+
+
+def _connect_for(endpoint: str) -> str:
+    """Where local workers connect for a listen endpoint (0.0.0.0 -> loopback)."""
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = rest.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def run_distributed(
+    scene: Scene,
+    *,
+    record_path: Path | None,
+    workers: int = 2,
+    listen: str | None = None,
+    zenoh_config: str | None = None,
+    run_id: str | None = None,
+    progress: Any = None,
+    step_deadline_s: float = 10.0,
+    start_timeout_s: float = 60.0,
+    observer: Any = None,
+) -> DistributedResult:
+    """Run ``scene`` with its agents in ``workers`` spawned processes (0: wait for workers
+    started by hand with ``mavsim agent``); every process records under one recording id and
+    the parts are merged into ``record_path``. ``observer(k, procs, endpoint, run)`` is called
+    after each step (tests kill workers or inject bytes there)."""
+    import zenoh
+
+    from mavsim.episode import Episode
+    from mavsim.recorder import Recorder, merge_recordings, verify_rrd
+
+    if workers < 0 or workers > 64:
+        raise UserError(f"--workers: {workers}; allowed 0 (started by hand) .. 64")
+    stem = f"{scene.name}_{scene.episode.policy}_seed{scene.seed}"
+    run = keys.check_name(run_id or f"{stem}-{os.getpid()}", "--run-id")
+    endpoint = listen or f"tcp/127.0.0.1:{free_loopback_port()}"
+    all_agents = ["ego", *(f"vehicle_{k + 1}" for k in range(scene.cp.volunteers))]
+    n = min(workers, len(all_agents))
+    assignment = (
+        {f"w{i}": agents for i, agents in enumerate(assign(all_agents, n))} if n > 0 else None
+    )
+    parts = None
+    if record_path is not None:
+        parts = record_path.parent / f".{record_path.stem}.parts"
+        shutil.rmtree(parts, ignore_errors=True)
+        parts.mkdir(parents=True)
+    conf = keys.zenoh_config(listen=[endpoint], connect=[], config_file=zenoh_config)
+    procs = []
+    task = (
+        progress.add_task("episode (distributed)", total=scene.episode.steps) if progress else None
+    )
+    with zenoh.open(conf) as session:
+        host = DistributedAgents(
+            scene,
+            run,
+            session,
+            assignment,
+            step_deadline_s=step_deadline_s,
+            start_timeout_s=start_timeout_s,
+        )
+        recorder = None
+        try:
+            if assignment is not None:
+                procs = spawn_workers(run, _connect_for(endpoint), assignment, parts)
+            elif progress is not None:
+                progress.console.print(
+                    f"waiting for workers: mavsim agent --run {run} --connect "
+                    f"{_connect_for(endpoint)} --agents AGENT,..."
+                )
+            host.start(procs)
+            if parts is not None:
+                recorder = Recorder(parts / "env.rrd", recording_id=run)
+            episode = Episode(scene, recorder=recorder, host=host)
+
+            def on_step(k: int) -> None:
+                if progress is not None:
+                    progress.advance(task)
+                if observer is not None:
+                    observer(k, procs, endpoint, run)
+
+            result = episode.run(on_step)
+        finally:
+            host.close()
+            if recorder is not None:
+                recorder.close()
+            stop_workers(procs)
+    diagnostics = host.diag.to_json()
+    diagnostics["run_id"] = run
+    diagnostics["endpoint"] = endpoint
+    if record_path is not None and parts is not None:
+        files = sorted(parts.glob("*.rrd"))
+        good = [f for f in files if verify_rrd(f)[0]]
+        diagnostics["recording_parts"] = [f.name for f in files]
+        diagnostics["recording_parts_skipped"] = [f.name for f in files if f not in good]
+        merge_recordings(good, record_path)
+        shutil.rmtree(parts, ignore_errors=True)
+        result.recording = record_path
+    return DistributedResult(result, diagnostics)

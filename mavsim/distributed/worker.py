@@ -1,0 +1,156 @@
+"""An agent worker: hosts some agents' behaviours and their detector, talks to the env over
+zenoh only (``mavsim agent``).
+
+It fetches the scene from the env's queryable (announcing which agents it hosts), declares a
+liveliness token, then answers every observation bundle with its agents' actions and
+detections. It leaves when the env says so, or when the env's liveliness token disappears.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mavsim.distributed import keys
+from mavsim.distributed.wire import WireError, decode_observations, encode_reply
+from mavsim.errors import UserError
+
+MAX_SCENE_BYTES = 1 << 20
+END = b"end"
+
+
+@dataclass
+class WorkerStats:
+    steps: int = 0
+    malformed: int = 0
+    bad_inbox_messages: int = 0
+
+
+def fetch_scene(session: Any, run: str, worker: str, agents: list[str] | None, timeout_s: float):
+    """Ask the env for the scene (and our agents when not given); retries until ``timeout_s``."""
+    from mavsim.scene.loader import parse_scene
+
+    ask = json.dumps({"worker": worker, "agents": agents}).encode()
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for reply in session.get(keys.scene_key(run), payload=ask, timeout=2.0):
+            if reply.ok is None:
+                continue
+            raw = reply.ok.payload.to_bytes()
+            if len(raw) > MAX_SCENE_BYTES:
+                raise UserError(f"run {run}: the scene reply is over {MAX_SCENE_BYTES} bytes")
+            try:
+                obj = json.loads(raw)
+            except ValueError:
+                raise UserError(f"run {run}: the scene reply is not JSON") from None
+            if not isinstance(obj, dict) or "error" in obj:
+                raise UserError(f"run {run}: the env refused worker {worker}: {obj.get('error')}")
+            scene = parse_scene(obj.get("scene"), f"run {run} scene")
+            mine = obj.get("agents")
+            if not isinstance(mine, list) or not all(isinstance(a, str) for a in mine):
+                raise UserError(f"run {run}: the env sent no agent list")
+            return scene, mine
+        time.sleep(0.2)
+    raise UserError(f"run {run}: no env answered on {keys.scene_key(run)} within {timeout_s:.0f} s")
+
+
+def run_worker(
+    *,
+    run: str,
+    worker: str,
+    agents: list[str] | None,
+    connect: list[str],
+    config_file: str | None = None,
+    record: Path | None = None,
+    start_timeout_s: float = 60.0,
+    idle_timeout_s: float = 600.0,
+    threads: int = 1,
+) -> WorkerStats:
+    """Serve ``agents`` of run ``run`` until the env ends it (see the module docstring)."""
+    import torch
+    import zenoh
+
+    from mavsim.env import spaces as sp
+    from mavsim.hosts import load_class, make_behaviours, think
+
+    keys.check_name(run, "--run")
+    keys.check_name(worker, "--worker-id")
+    torch.set_num_threads(max(1, threads))
+    stats = WorkerStats()
+    conf = keys.zenoh_config(listen=[], connect=connect, config_file=config_file)
+    inbox: queue.Queue[bytes | None] = queue.Queue()
+    with zenoh.open(conf) as session:
+        scene, mine = fetch_scene(session, run, worker, agents, start_timeout_s)
+        n = scene.cp.volunteers
+        all_agents = ["ego", *(f"vehicle_{k + 1}" for k in range(n))]
+        behaviours = make_behaviours(scene, mine, all_agents)
+        detector = load_class(scene.episode.agents.detector, "detector")()
+        obs_spaces = {a: sp.observation_space(scene, a == "ego") for a in mine}
+        recorder = None
+        if record is not None:
+            from mavsim.recorder import Recorder
+
+            recorder = Recorder(record, recording_id=run)
+        subs = [
+            session.declare_subscriber(
+                keys.obs_key(run, worker), lambda s: inbox.put(s.payload.to_bytes())
+            ),
+            session.declare_subscriber(keys.ctl_key(run), lambda s: inbox.put(None)),
+            session.liveliness().declare_subscriber(
+                keys.alive_key(run, keys.ENV),
+                lambda s: inbox.put(None) if s.kind == zenoh.SampleKind.DELETE else None,
+            ),
+        ]
+        token = session.liveliness().declare_token(keys.alive_key(run, worker))
+        try:
+            while True:
+                try:
+                    data = inbox.get(timeout=idle_timeout_s)
+                except queue.Empty:
+                    break
+                if data is None:
+                    break
+                try:
+                    bundle = decode_observations(data, obs_spaces)
+                except WireError:
+                    stats.malformed += 1
+                    continue
+                stats.bad_inbox_messages += bundle.bad_messages
+                t0 = time.perf_counter()
+                step = think(behaviours, detector, list(bundle.obs), bundle.obs, bundle.infos)
+                busy = time.perf_counter() - t0
+                ego = step.ego if "ego" in mine else None
+                reply = encode_reply(
+                    bundle.step, worker, step.actions, step.detections, ego, busy, step.images
+                )
+                session.put(keys.act_key(run, worker), reply)
+                stats.steps += 1
+                if recorder is not None:
+                    recorder.log_worker_step(
+                        bundle.step,
+                        bundle.step * scene.cp.dt_s,
+                        worker,
+                        {
+                            "busy_ms": busy * 1e3,
+                            "detect_ms": step.detect_s * 1e3,
+                            "images": float(step.images),
+                        },
+                    )
+        finally:
+            for s in subs:
+                s.undeclare()
+            token.undeclare()
+            if recorder is not None:
+                recorder.close()
+    return stats
+
+
+def main(argv: list[str] | None = None) -> int:  # pragma: no cover - thin wrapper
+    from mavsim.cli import main as cli_main
+
+    return cli_main(["agent", *(argv if argv is not None else sys.argv[1:])])
