@@ -123,6 +123,7 @@ class DistributedAgents:
         self._cond = threading.Condition(self._lock)
         self._replies: dict[str, Any] = {}
         self._current_step = -1
+        self._next_step = 0
         self._action_spaces: dict[str, Any] = {}
         self._decls: list[Any] = []
         self._closed = False
@@ -240,7 +241,8 @@ class DistributedAgents:
                 self._ever_alive.add(who)
             else:
                 self._alive.discard(who)
-                step = max(self._current_step, 0)
+                # the step being played, or the next one between steps
+                step = self._current_step if self._current_step >= 0 else self._next_step
                 self.diag.dead.setdefault(who, step)
                 for a in self._agents_of.get(who, []):
                     self.lost.setdefault(a, step)
@@ -292,6 +294,7 @@ class DistributedAgents:
                 self._cond.wait(timeout=left)
             replies = dict(self._replies)
             self._current_step = -1
+            self._next_step = k + 1
         t2 = time.perf_counter()
         self.diag.publish_s.append(t1 - t0)
         self.diag.wait_s.append(t2 - t0)
