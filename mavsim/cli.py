@@ -37,6 +37,7 @@ from mavsim.detector_cli import (
     eval_detector_command,
     train_detector_command,
 )
+from mavsim.distributed.bench import bench_distributed_command
 from mavsim.distributed.cli import agent_command
 from mavsim.errors import UserError
 from mavsim.inspect_cli import inspect_command
@@ -229,6 +230,7 @@ bench_app.command("allocation")(bench_allocation_command)
 app.command("inspect")(inspect_command)
 bench_app.command("episode")(bench_episode_command)
 app.command("agent")(agent_command)
+bench_app.command("distributed")(bench_distributed_command)
 bench_app.command("selection")(bench_selection_command)
 
 

@@ -74,7 +74,13 @@ def run_distributed(
         parts = record_path.parent / f".{record_path.stem}.parts"
         shutil.rmtree(parts, ignore_errors=True)
         parts.mkdir(parents=True)
-    conf = keys.zenoh_config(listen=[endpoint], connect=[], config_file=zenoh_config)
+    # with a config file (a router, TLS) its endpoints stand unless --listen is given
+    own = zenoh_config is None
+    conf = keys.zenoh_config(
+        listen=[endpoint] if (listen or own) else None,
+        connect=[] if own else None,
+        config_file=zenoh_config,
+    )
     procs = []
     task = (
         progress.add_task("episode (distributed)", total=scene.episode.steps) if progress else None
