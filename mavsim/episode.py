@@ -220,7 +220,16 @@ class Episode:
             assert log is not None
             if observer is not None:
                 observer(k, env, actions, ego_step)
-            # each helper alone: what it sent this step, seen from the ego
+            # each helper alone: what it sent this step, seen from the ego (shared frames: what
+            # the ego detected on the frame it received from that helper)
+            if scene.episode.share == "frames":
+                for h, wd in ego_step.received.items():
+                    helper_t.setdefault(h, Tallies()).add(
+                        self._in_ego_image(wd, ego_pose), wd.foot_xy_m, wd.score, truth, ego_xy
+                    )
+                for a, sends in log.sent.items():
+                    if any(kind == "FrameChunk" for kind, _p, _w in sends):
+                        helpers_ever.add(a)
             for h, msg in log.shared.items():
                 helpers_ever.add(h)
                 wd = from_message(msg, agent_index(h), cam=cam)
