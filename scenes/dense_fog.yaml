@@ -102,6 +102,7 @@ episode:                          # one run of `mavsim run`
   trigger_fog_below_m: 1000.0     # m, ask for help when the fog optical range is below (null: always)
   volunteer_deadline_steps: 2     # steps the ego waits for Volunteer answers
   roi_ahead_m: [5.0, 150.0]       # m, the ego's region of interest ahead of its camera
+  height_prior_m: 1.7             # m, typical pedestrian height: a second depth cue (null: ground contact only)
   pose_noise_m: 0.0               # m, std of a helper's position error (back-projection)
   pose_noise_deg: 0.0             # deg, std of a helper's heading error
   transport: inprocess            # inprocess | zenoh (loopback peer)

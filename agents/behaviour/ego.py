@@ -130,7 +130,12 @@ class EgoAgent(AgentBehaviour):
             step.own = detections[0]
             step.own_world = self._roi(
                 WorldDetections.from_boxes(
-                    detections[0].boxes_xyxy_px, detections[0].scores, pose, cam, 0
+                    detections[0].boxes_xyxy_px,
+                    detections[0].scores,
+                    pose,
+                    cam,
+                    0,
+                    height_prior_m=self.scene.episode.height_prior_m,
                 ),
                 pose,
             )
@@ -150,6 +155,7 @@ class EgoAgent(AgentBehaviour):
                         pose_from_camera_state(chunks[0].camera),
                         cam,
                         agent_index(sender),
+                        height_prior_m=self.scene.episode.height_prior_m,
                     ),
                     pose,
                 )

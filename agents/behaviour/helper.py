@@ -51,6 +51,7 @@ class HelperAgent(AgentBehaviour):
                 pose_noise_m=ep.pose_noise_m,
                 pose_noise_rad=math.radians(ep.pose_noise_deg),
                 rng=self.rng,
+                height_prior_m=ep.height_prior_m,
             )
         boxes, n = pack_boxes(rows)
         objects, n_obj = pack_boxes(world_rows(world))

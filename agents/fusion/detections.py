@@ -128,6 +128,7 @@ class WorldDetections:
         pose_noise_rad: float = 0.0,
         rng: np.random.Generator | None = None,
         max_range_m: float = DEFAULT_MAX_RANGE_M,
+        height_prior_m: float | None = None,
     ) -> WorldDetections:
         """Back-project one camera's boxes onto the ground; boxes that miss it are dropped.
 
@@ -144,6 +145,8 @@ class WorldDetections:
             rng: generator for the pose error; required when either noise is > 0 (three normal
                 draws per call, always, so streams stay aligned).
             max_range_m: feet beyond this range are dropped.
+            height_prior_m: a typical object height, m, as a second depth cue (see
+                ``mavsim.sensors.geometry.backproject_boxes``); None: ground contact only.
 
         Raises:
             FusionError: negative noise, noise without ``rng``, or scores not one per box.
@@ -168,7 +171,9 @@ class WorldDetections:
                 y_m=pose.y_m + pose_noise_m * float(e[1]),
                 yaw_rad=pose.yaw_rad + pose_noise_rad * float(e[2]),
             )
-        est = backproject_boxes(boxes, pose, cam, max_range_m=max_range_m)
+        est = backproject_boxes(
+            boxes, pose, cam, max_range_m=max_range_m, height_prior_m=height_prior_m
+        )
         keep = est.valid
         n = int(keep.sum())
         return cls(

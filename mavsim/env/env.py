@@ -690,10 +690,10 @@ def thumbnail_jpeg(image: np.ndarray, quality: int = 60) -> bytes:
     return buf.tobytes() if ok else b""
 
 
-ROLE_BGR = {
-    "ego": (40, 40, 230),
+ROLE_RGB = {
+    "ego": (230, 40, 40),
     "helper": (40, 200, 40),
-    "volunteer": (230, 160, 40),
+    "volunteer": (240, 160, 40),
     "other": (150, 150, 150),
 }
 
@@ -712,7 +712,9 @@ def vehicle_roles(env: CooperativePerceptionEnv) -> list[str]:
 
 
 def bird_eye_view(env: CooperativePerceptionEnv, width_px: int, height_px: int) -> np.ndarray:
-    """Road coordinates s (up) and l (right) around the ego: vehicles by role, pedestrians."""
+    """Road coordinates around the ego, 40 m behind to 260 m ahead (s up, lateral l to the
+    left, stretched 4x): vehicles by role (ego red, helpers green, volunteers orange, others
+    grey), pedestrians yellow. RGB."""
     world = env.world
     assert world is not None
     t = env.t_s
@@ -738,7 +740,7 @@ def bird_eye_view(env: CooperativePerceptionEnv, width_px: int, height_px: int) 
         p0 = to_px(s[i] - veh.length_m[i] / 2, veh.l_m[i] + veh.width_m[i] / 2)
         p1 = to_px(s[i] + veh.length_m[i] / 2, veh.l_m[i] - veh.width_m[i] / 2)
         cv2.rectangle(
-            img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), ROLE_BGR[roles[i]][::-1], -1
+            img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), ROLE_RGB[roles[i]], -1
         )
     ps, pl = world.pedestrians.at(t)
     for q in to_px(ps, pl):

@@ -468,6 +468,13 @@ class Episode(_Section):
         description="The ego's region of interest: pedestrians this far ahead of its camera "
         "along the road, in m [min, max]. Default [5, 150].",
     )
+    height_prior_m: PositiveFloat | None = Field(
+        1.7,
+        le=3.0,
+        description="Typical pedestrian height in m, a second depth cue when agents put their "
+        "boxes on the ground (with the ground contact, by inverse variance); null: ground "
+        "contact only. Default 1.7.",
+    )
     pose_noise_m: NonNegFloat = Field(
         0.0, le=10.0, description="Std of senders' position error in m. Default 0."
     )

@@ -131,6 +131,9 @@ def backproject_boxes(
     cam: Camera,
     *,
     max_range_m: float = DEFAULT_MAX_RANGE_M,
+    height_prior_m: float | None = None,
+    height_prior_std_m: float = 0.12,
+    box_std_px: float = 1.0,
 ) -> GroundEstimates:
     """Foot point, height and width of the upright objects that image boxes show.
 
@@ -144,6 +147,15 @@ def backproject_boxes(
         cam: the scene's camera.
         max_range_m: feet further than this horizontal range are not valid (default 400 m,
             the renderer's draw distance).
+        height_prior_m: when given, a second depth cue: the depth along the bottom-centre ray
+            at which an upright object of this height fills the box from top to bottom. It is
+            combined with the ground-contact depth by inverse variance, with the ground cue's
+            std ``depth^2 / (f * camera height) * box_std_px`` (one pixel of box bottom) and
+            the height cue's ``depth * sqrt((height_prior_std_m / height_prior_m)^2 +
+            (box_std_px / box height px)^2)``. Far away the ground cue degrades with the
+            square of the range, the height cue only linearly. None: ground contact only.
+        height_prior_std_m: std of the height prior, m.
+        box_std_px: std of a box edge, px.
 
     Returns:
         ``GroundEstimates``; rows whose ray misses the ground in front of the camera (at or above
@@ -179,6 +191,26 @@ def backproject_boxes(
     pc_y, pc_z = ray_c[:, 1] * depth, depth
     den = a[1] - q * a[2]
     ok_den = np.abs(den) > 1e-12
+    if height_prior_m is not None:
+        if not (height_prior_m > 0 and height_prior_std_m > 0 and box_std_px > 0):
+            raise GeometryError("height_prior_m, height_prior_std_m, box_std_px: must be > 0")
+        # the depth t along the ray at which a segment of height H spans the box:
+        # (r_y t + H a_y) / (t + H a_z) = q  ->  t = H (q a_z - a_y) / (r_y - q)
+        r_y = ray_c[:, 1]
+        gap = r_y - q
+        ok_h = gap > 1e-9
+        t_h = np.where(ok_h, height_prior_m * (q * a[2] - a[1]) / np.where(ok_h, gap, 1.0), np.nan)
+        h_px = np.maximum(boxes[:, 3] - boxes[:, 1], 1e-6)
+        var_g = (depth**2 / (f * origin[2]) * box_std_px) ** 2
+        var_h = (t_h**2) * ((height_prior_std_m / height_prior_m) ** 2 + (box_std_px / h_px) ** 2)
+        use = valid & ok_h & (t_h > 0)
+        fused = (depth / var_g + t_h / var_h) / (1.0 / var_g + 1.0 / var_h)
+        depth = np.where(use, fused, depth)
+        foot = origin[:2] + depth[:, None] * ray_w[:, :2]
+        range_m = np.hypot(foot[:, 0] - origin[0], foot[:, 1] - origin[1])
+        valid &= range_m <= max_range_m
+        pc_y, pc_z = ray_c[:, 1] * depth, depth
+        # the foot is now on the ray, not necessarily on the ground: height from the ray point
     height = np.where(ok_den, (q * pc_z - pc_y) / np.where(ok_den, den, 1.0), np.nan)
     width = (boxes[:, 2] - boxes[:, 0]) * depth / f
     valid &= ok_den
