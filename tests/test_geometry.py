@@ -221,3 +221,28 @@ def test_render_ground_truth_round_trip(clear_world):
     along = a[a[:, 4] == 0]
     assert along[:, 1].max() < 0.02
     assert along[:, 3].min() > 0.8
+
+
+def test_height_prior_agrees_when_exact_and_helps_far_away():
+    p = pose(yaw=0.1)
+    forward = np.array([15.0, 30.0, 60.0, 90.0])
+    foot = ahead(p, forward, np.full(4, 3.0))
+    h = np.full(4, 1.7)
+    boxes, valid = project_pedestrians(foot, h, np.full(4, 0.5), p, CAM, clip=False)
+    assert valid.all()
+    # exact boxes and the true height: both cues agree, the estimate is exact
+    est = backproject_boxes(boxes, p, CAM, height_prior_m=1.7)
+    np.testing.assert_allclose(est.foot_xy_m, foot, atol=1e-6)
+    np.testing.assert_allclose(est.height_m, h, atol=1e-6)
+    # the whole box one pixel too high: the ground cue alone is far off at range, the height
+    # cue is not, and the prior pulls the estimate back (a shrunk box would fool both cues)
+    off = boxes.copy()
+    off[:, [1, 3]] -= 1.0
+    ground = backproject_boxes(off, p, CAM)
+    both = backproject_boxes(off, p, CAM, height_prior_m=1.7)
+    err_ground = np.hypot(*(ground.foot_xy_m - foot).T)
+    err_both = np.hypot(*(both.foot_xy_m - foot).T)
+    assert (err_both < err_ground).all(), (err_ground, err_both)
+    assert err_ground[2] > 5.0 and err_both[2] < 0.6 * err_ground[2]
+    with pytest.raises(GeometryError):
+        backproject_boxes(boxes, p, CAM, height_prior_m=-1.0)
