@@ -233,7 +233,7 @@ class DistributedAgents:
         import zenoh
 
         who = str(sample.key_expr).rsplit("/", 1)[-1]
-        if who == keys.ENV:
+        if who == keys.ENV or self._closed:  # workers leave when the run ends: not deaths
             return
         with self._cond:
             if sample.kind == zenoh.SampleKind.PUT:
