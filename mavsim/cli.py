@@ -42,6 +42,7 @@ from mavsim.distributed.cli import agent_command
 from mavsim.errors import UserError
 from mavsim.inspect_cli import inspect_command
 from mavsim.render_cli import gallery_command, render_command
+from mavsim.reproduce import reproduce_command
 from mavsim.runner import run_command
 from mavsim.scene import (
     DEFAULT_SCENE,
@@ -231,6 +232,7 @@ app.command("inspect")(inspect_command)
 bench_app.command("episode")(bench_episode_command)
 app.command("agent")(agent_command)
 bench_app.command("distributed")(bench_distributed_command)
+app.command("reproduce")(reproduce_command)
 bench_app.command("selection")(bench_selection_command)
 
 

@@ -151,3 +151,20 @@ def test_garbage_on_the_bus_is_counted_and_skipped():
     tx.bus.publish("mavsim/r/v1/hb", b"\x00garbage")
     tx.bus.publish("mavsim/r/v1/hb", encode(Heartbeat("v1", 0, 0, 0.0)))  # not a Packet
     assert got == [] and rx.counts["decode_errors"] == 1
+
+
+def test_cached_single_packet_decisions_equal_the_vectorised_ones():
+    link = LossyLink(InProcessBus(), "r", "ego", LinkModel(), seed=7)
+    rng = np.random.default_rng(3)
+    dist = rng.choice([50.0, 320.0, 480.0, 545.5, 700.0], 3000)
+    power = rng.choice([0.0, 10.0, 23.0], 3000)
+    seq = np.arange(3000)
+    for d in np.unique(dist):
+        for p in np.unique(power):
+            sel = (dist == d) & (power == p)
+            causes, pdr = link.decide_many(seq[sel] // 4, "v2", seq[sel], seq[sel] % 5, d, p)
+            for i, c, q in zip(np.flatnonzero(sel), causes, pdr, strict=True):
+                got, got_pdr = link.decide(
+                    int(seq[i] // 4), "v2", int(seq[i]), int(seq[i] % 5), d, p
+                )
+                assert (got or DELIVERED) == str(c) and got_pdr == float(q)

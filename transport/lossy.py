@@ -31,6 +31,7 @@ PositionFn = Callable[[int], tuple[float, float]]
 MessageHandler = Callable[[str, Message], None]
 """Called with (key, message) for each message delivered whole."""
 MAX_PENDING_MESSAGES = 10_000
+LINK_CACHE_SIZE = 4096
 DELIVERED = "delivered"
 
 
@@ -79,6 +80,7 @@ class LossyLink:
         self._seq = 0
         self._pending: dict[tuple[str, int], dict[int, bytes | None]] = {}
         self._lock = threading.Lock()
+        self._link_cache: dict[tuple[float, float], tuple[list[str], np.ndarray, float]] = {}
 
     @property
     def next_seq(self) -> int:
@@ -198,9 +200,29 @@ class LossyLink:
         distance_m: float,
         tx_power_dbm: float,
     ) -> tuple[str | None, float]:
-        """The fate of one packet: (cause or None if delivered, PDR of the link)."""
-        causes, pdr = self.decide_many(step, sender, seq, packet_index, distance_m, tx_power_dbm)
-        return (None if causes[0] == DELIVERED else str(causes[0])), float(pdr[0])
+        """The fate of one packet: (cause or None if delivered, PDR of the link).
+
+        The same as ``decide_many`` on one packet; the link's cause shares are cached per
+        (distance, power), since every packet of a message shares them.
+        """
+        key = (float(distance_m), float(tx_power_dbm))
+        link = self._link_cache.get(key)
+        if link is None:
+            errors = self.model.evaluate(
+                np.atleast_1d(np.asarray(key[0], dtype=np.float64)),
+                key[1],
+                n_transmitters=self.n_transmitters,
+            )
+            shares = errors.loss_shares()
+            edges = np.cumsum(np.stack([np.broadcast_to(v, (1,)) for v in shares.values()]), axis=0)
+            link = (list(shares), edges[:, 0], float(np.broadcast_to(errors.pdr, (1,))[0]))
+            if len(self._link_cache) >= LINK_CACHE_SIZE:
+                self._link_cache.clear()
+            self._link_cache[key] = link
+        names, edges, pdr = link
+        u = float(drop_uniform(self.seed, step, sender, self.agent, seq, packet_index))
+        which = int(np.sum(u >= edges))
+        return (None if which == len(names) else names[which]), pdr
 
     def decide_many(
         self,

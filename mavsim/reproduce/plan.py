@@ -1,0 +1,270 @@
+"""What one reproduction runs (``--quick`` or full) and how: tasks over a process pool.
+
+Every task is a plain dict (scene overrides, seeds, sizes) and every result a JSON-able dict,
+so workers (``spawn`` context) never receive or return pickled objects beyond those.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from mavsim.reproduce.tasks import init_worker, run_task
+
+FOG_MOR_M = 80.0
+TABLE1_OVERRIDES: dict[str, Any] = {
+    # the paper's Table 1 setting: fog, one ego and three helpers, perfect communication
+    "weather.fog_mor_m": FOG_MOR_M,
+    "cp.volunteers": 3,
+    "cp.select": 3,
+    "episode.policy": "all",
+    "radio.ideal": True,
+    "episode.share": "detections",
+}
+TABLE2_POLICIES = ("proposed", "random", "proximity")
+TABLE2_OVERRIDES: dict[str, Any] = {
+    # Table 2: channel errors applied to the shared images (helpers send JPEG frames; a lost
+    # packet masks its stripe); N = 6, M = 2 keeps the per-packet radio simulation affordable
+    "weather.fog_mor_m": FOG_MOR_M,
+    "cp.volunteers": 6,
+    "cp.select": 2,
+    "radio.ideal": False,
+    "episode.share": "frames",
+}
+OBJECTIVE_POLICIES = ("proposed", "exact", "coverage", "random", "proximity")
+OBJECTIVE_OVERRIDES: dict[str, Any] = {
+    # the coverage-aware objective vs the paper's, end to end (late fusion, imperfect radio)
+    "weather.fog_mor_m": FOG_MOR_M,
+    "cp.volunteers": 10,
+    "cp.select": 3,
+    "radio.ideal": False,
+    "episode.share": "detections",
+}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Seeds and sizes of one reproduction.
+
+    Attributes:
+        name: ``quick`` or ``full``.
+        table1_seeds, table2_seeds, objective_seeds: scene seeds (0..n-1) of the Table 1,
+            Table 2 and objective-comparison episode groups.
+        table1_steps, table2_steps, objective_steps: their lengths in steps of dt.
+        selection_seeds: random PPP selection instances (one per seed).
+        selection_n: N volunteers of those instances; ``selection_ms`` the M swept.
+        snapshot_seeds, snapshot_intervals_s: the snapshot-vs-interval study.
+        solver_seeds, solver_sizes, solver_selects, solver_reps, solver_paper_reps: the
+            selection-solver benchmark per seed.
+        allocation_seeds: helper draws of the allocation sweeps; ``allocation_w_t``,
+            ``allocation_p_t_mw``, ``allocation_m`` their points.
+        sps_seeds, sps_periods, sps_n_vehicles, sps_max_distance_m, sps_tx_power_dbm: the
+            Monte-Carlo SPS runs.
+    """
+
+    name: str
+    table1_seeds: int
+    table1_steps: int
+    table2_seeds: int
+    table2_steps: int
+    objective_seeds: int
+    objective_steps: int
+    selection_seeds: int
+    snapshot_seeds: int
+    solver_seeds: int
+    solver_sizes: tuple[int, ...]
+    solver_selects: tuple[int, ...]
+    solver_reps: int
+    solver_paper_reps: int
+    allocation_seeds: int
+    sps_seeds: int
+    sps_periods: int
+    selection_n: int = 10
+    selection_ms: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
+    snapshot_intervals_s: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0)
+    allocation_w_t: tuple[int, ...] = (10, 20, 30, 40, 50)
+    allocation_p_t_mw: tuple[float, ...] = (10.0, 50.0, 100.0, 250.0, 500.0, 1000.0)
+    allocation_m: tuple[int, ...] = (1, 2, 4, 6, 8, 10)
+    sps_n_vehicles: int = 100
+    sps_max_distance_m: float = 500.0
+    sps_tx_power_dbm: float = 23.0
+
+    def to_json(self) -> dict[str, Any]:
+        """The plan as a JSON-ready dict."""
+        return asdict(self)
+
+
+QUICK = Plan(
+    name="quick",
+    table1_seeds=10,
+    table1_steps=50,
+    table2_seeds=6,
+    table2_steps=40,
+    objective_seeds=6,
+    objective_steps=40,
+    selection_seeds=50,
+    snapshot_seeds=50,
+    solver_seeds=4,
+    solver_sizes=(10, 20, 50),
+    solver_selects=(1, 3, 5),
+    solver_reps=4,
+    solver_paper_reps=1,
+    allocation_seeds=30,
+    sps_seeds=6,
+    sps_periods=60,
+)
+FULL = Plan(
+    name="full",
+    table1_seeds=30,
+    table1_steps=100,
+    table2_seeds=20,
+    table2_steps=100,
+    objective_seeds=20,
+    objective_steps=100,
+    selection_seeds=200,
+    snapshot_seeds=200,
+    solver_seeds=10,
+    solver_sizes=(10, 20, 50, 100),
+    solver_selects=(1, 2, 3, 4, 5),
+    solver_reps=10,
+    solver_paper_reps=2,
+    allocation_seeds=100,
+    sps_seeds=20,
+    sps_periods=300,
+)
+
+
+def build_plan(quick: bool, seeds: int | None = None) -> Plan:
+    """The quick or full plan; ``seeds`` replaces every episode group's seed count."""
+    base = QUICK if quick else FULL
+    if seeds is None:
+        return base
+    n = int(seeds)
+    return replace(base, table1_seeds=n, table2_seeds=n, objective_seeds=n)
+
+
+def tasks_for(plan: Plan) -> list[dict[str, Any]]:
+    """Every task of the plan, the slowest (frame-sharing episodes) first."""
+    tasks: list[dict[str, Any]] = []
+    for s in range(plan.table2_seeds):
+        for pol in TABLE2_POLICIES:
+            ov = {**TABLE2_OVERRIDES, "episode.policy": pol, "episode.steps": plan.table2_steps}
+            tasks.append(
+                {"kind": "episode", "group": "table2", "label": pol, "seed": s, "overrides": ov}
+            )
+    for s in range(plan.objective_seeds):
+        for pol in OBJECTIVE_POLICIES:
+            ov = {
+                **OBJECTIVE_OVERRIDES,
+                "episode.policy": pol,
+                "episode.steps": plan.objective_steps,
+            }
+            tasks.append(
+                {"kind": "episode", "group": "objective", "label": pol, "seed": s, "overrides": ov}
+            )
+    for s in range(plan.table1_seeds):
+        ov = {**TABLE1_OVERRIDES, "episode.steps": plan.table1_steps}
+        tasks.append(
+            {"kind": "episode", "group": "table1", "label": "all", "seed": s, "overrides": ov}
+        )
+    for s in range(plan.solver_seeds):
+        tasks.append(
+            {
+                "kind": "solvers",
+                "seed": s,
+                "sizes": list(plan.solver_sizes),
+                "selects": list(plan.solver_selects),
+                "reps": plan.solver_reps,
+                "paper_reps": plan.solver_paper_reps,
+            }
+        )
+    for s in range(plan.selection_seeds):
+        tasks.append(
+            {
+                "kind": "selection",
+                "seed": s,
+                "n": plan.selection_n,
+                "ms": list(plan.selection_ms),
+                "fog_mor_m": FOG_MOR_M,
+            }
+        )
+    for s in range(plan.snapshot_seeds):
+        tasks.append(
+            {
+                "kind": "snapshot",
+                "seed": s,
+                "n": plan.selection_n,
+                "m": 3,
+                "intervals_s": list(plan.snapshot_intervals_s),
+            }
+        )
+    for s in range(plan.allocation_seeds):
+        for comb in ("paper", "independent"):
+            tasks.append(
+                {
+                    "kind": "allocation",
+                    "seed": s,
+                    "combination": comb,
+                    "w_T": list(plan.allocation_w_t),
+                    "P_T_mw": list(plan.allocation_p_t_mw),
+                    "M": list(plan.allocation_m),
+                }
+            )
+    for s in range(plan.sps_seeds):
+        tasks.append(
+            {
+                "kind": "sps",
+                "seed": s,
+                "periods": plan.sps_periods,
+                "n_vehicles": plan.sps_n_vehicles,
+                "max_distance_m": plan.sps_max_distance_m,
+                "tx_power_dbm": plan.sps_tx_power_dbm,
+            }
+        )
+    return tasks
+
+
+def run_tasks(
+    tasks: list[dict[str, Any]],
+    workers: int | None = None,
+    on_done: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run tasks over a ``spawn`` process pool (in this process when ``workers`` is 1).
+
+    Args:
+        tasks: plain-dict tasks (see ``mavsim.reproduce.tasks.run_task``).
+        workers: processes (default ``os.cpu_count()``).
+        on_done: called with each finished result, in completion order.
+
+    Returns:
+        The results in the order of ``tasks``.
+    """
+    n = max(1, min(workers or os.cpu_count() or 1, len(tasks) or 1))
+    out: list[dict[str, Any] | None] = [None] * len(tasks)
+    indexed = [{**t, "_index": i} for i, t in enumerate(tasks)]
+    if n == 1:  # in this process (run_task scopes its own warning filters)
+        for t in indexed:
+            r = run_task(t)
+            out[r["task"]["_index"]] = r
+            if on_done is not None:
+                on_done(r)
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(n, initializer=init_worker) as pool:
+            for r in pool.imap_unordered(run_task, indexed, chunksize=1):
+                out[r["task"]["_index"]] = r
+                if on_done is not None:
+                    on_done(r)
+    return [r for r in out if r is not None]
+
+
+def run_plan(
+    plan: Plan,
+    workers: int | None = None,
+    on_done: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """``run_tasks(tasks_for(plan), ...)``."""
+    return run_tasks(tasks_for(plan), workers, on_done)
