@@ -22,7 +22,7 @@ from agents.fusion import WorldDetections, from_message, fuse
 from mavsim.env import EGO, CooperativePerceptionEnv, vehicle_roles
 from mavsim.env.roi import in_roi
 from mavsim.hosts import AgentHost, LocalAgents, load_class, make_behaviours
-from mavsim.metrics import DetectionTally, match_bev, match_boxes
+from mavsim.metrics import DetectionTally, box_iou_matrix, match_bev, match_boxes
 from mavsim.recorder.records import CameraRecord, MessageRecord, StepRecord
 from mavsim.scene.schema import Scene
 from mavsim.sensors.geometry import project_pedestrians
@@ -40,6 +40,8 @@ class Tallies:
     image: DetectionTally = field(default_factory=DetectionTally)
     bev: DetectionTally = field(default_factory=DetectionTally)
     steps: int = 0
+    best_iou_sum: float = 0.0
+    best_iou_n: int = 0
 
     def add(
         self,
@@ -58,6 +60,14 @@ class Tallies:
         self.image.add(m, len(gt_boxes), scores[visible])
         mb = match_bev(xy, scores, truth["feet_xy_m"], origin_xy_m=ego_xy)
         self.bev.add(mb, len(truth["feet_xy_m"]), scores)
+        # the paper's IoU column: per pedestrian the best overlap of any prediction (no
+        # threshold; 0 when nothing overlaps), IoU_s = max(IoU_e, IoU_h) for ego + helper
+        if len(gt_boxes):
+            if visible.any():
+                self.best_iou_sum += float(
+                    box_iou_matrix(boxes[visible], gt_boxes).max(axis=0).sum()
+                )
+            self.best_iou_n += len(gt_boxes)
         self.steps += 1
         tp = int(np.count_nonzero(m.tp))
         n_pred, n_gt = int(visible.sum()), len(gt_boxes)
@@ -73,6 +83,7 @@ class Tallies:
         out.update({k: img[k] for k in ("tp", "fp", "fn", "n_gt")})
         bev = self.bev.summary(SCORE_THRESHOLD)
         out["bev"] = {k: bev[k] for k in ("precision", "recall", "f1", "ap", "mean_iou")}
+        out["mean_best_iou"] = self.best_iou_sum / self.best_iou_n if self.best_iou_n else None
         out["steps"] = self.steps
         return out
 

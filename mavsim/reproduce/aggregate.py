@@ -11,7 +11,7 @@ from mavsim.reproduce.plan import OBJECTIVE_POLICIES, TABLE2_POLICIES
 from mavsim.reproduce.stats import mean_ci, paired_diff_ci
 from mavsim.reproduce.tasks import ALLOCATION_SOLVERS, SELECTION_METHODS
 
-METRICS = ("iou", "recall", "f1", "precision", "ap", "iou_over_truth")
+METRICS = ("iou", "recall", "f1", "precision", "ap", "iou_over_truth", "best_iou")
 PAPER_TABLE1 = {
     "EGO": (0.43, 0.23, 0.37),
     "H1": (0.68, 0.34, 0.50),
@@ -33,7 +33,8 @@ PAPER_TABLE2 = {
 def block_metrics(block: dict[str, Any] | None) -> dict[str, float | None]:
     """One detection tally's metrics; ``iou`` is the mean IoU of true positives (IoU >= 0.5,
     the ego's image) and ``iou_over_truth`` the same IoU averaged over every ground truth with
-    0 for a missed one (= iou x recall)."""
+    0 for a missed one (= iou x recall); ``best_iou`` per truth the best overlap of any
+    prediction, no threshold (the paper's IoU_s = max(IoU_e, IoU_h))."""
     if block is None:
         return dict.fromkeys(METRICS)
     iou, rec = block.get("mean_iou"), block.get("recall")
@@ -44,6 +45,7 @@ def block_metrics(block: dict[str, Any] | None) -> dict[str, float | None]:
         "precision": block.get("precision"),
         "ap": block.get("ap"),
         "iou_over_truth": (iou or 0.0) * rec if rec is not None else None,
+        "best_iou": block.get("mean_best_iou"),
     }
 
 

@@ -117,14 +117,16 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
         "",
         f"{CI_METHOD}; wall {meta['wall_s']:.0f} s on {meta['workers']} workers.",
         "",
-        "| Table 1 | IoU (TP) | IoU over truths | recall | F1 | paper IoU / recall / F1 |",
-        "|---|---|---|---|---|---|",
+        "| Table 1 | IoU (TP) | IoU over truths | best IoU (IoU_s) | recall | F1 | "
+        "paper IoU / recall / F1 |",
+        "|---|---|---|---|---|---|---|",
     ]
     t1 = tables["table1"]
     for c, ms in t1.get("columns", {}).items():
         lines.append(
             f"| {c} | {fmt_ci(ms['iou'])} | {fmt_ci(ms['iou_over_truth'])} | "
-            f"{fmt_ci(ms['recall'])} | {fmt_ci(ms['f1'])} | {_paper(t1['paper'].get(c))} |"
+            f"{fmt_ci(ms['best_iou'])} | {fmt_ci(ms['recall'])} | {fmt_ci(ms['f1'])} | "
+            f"{_paper(t1['paper'].get(c))} |"
         )
     for name in ("table2", "objective"):
         t = tables[name]
@@ -132,19 +134,19 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
             continue
         lines += [
             "",
-            f"| {name} | IoU (TP) | IoU over truths | recall | F1 | F1 gain vs ego | PDR | "
-            "helpers delivering | paper |",
-            "|---|---|---|---|---|---|---|---|---|",
+            f"| {name} | IoU (TP) | IoU over truths | best IoU (IoU_s) | recall | F1 | "
+            "F1 gain vs ego | PDR | helpers delivering | paper |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         e = t["ego_only"]
         lines.append(
             f"| ego alone | {fmt_ci(e['iou'])} | {fmt_ci(e['iou_over_truth'])} | "
-            f"{fmt_ci(e['recall'])} | {fmt_ci(e['f1'])} | - | - | - | - |"
+            f"{fmt_ci(e['best_iou'])} | {fmt_ci(e['recall'])} | {fmt_ci(e['f1'])} | - | - | - | - |"
         )
         for p, ms in t["policies"].items():
             lines.append(
                 f"| {p} | {fmt_ci(ms['iou'])} | {fmt_ci(ms['iou_over_truth'])} | "
-                f"{fmt_ci(ms['recall'])} | {fmt_ci(ms['f1'])} | "
+                f"{fmt_ci(ms['best_iou'])} | {fmt_ci(ms['recall'])} | {fmt_ci(ms['f1'])} | "
                 f"{fmt_ci(t['f1_gain_vs_ego'][p])} | {fmt_ci(t['pdr'][p])} | "
                 f"{fmt_ci(t['helpers_delivering'][p], '.1f')} | "
                 f"{_paper(t.get('paper', {}).get(p))} |"
