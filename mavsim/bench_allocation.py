@@ -42,7 +42,7 @@ def random_problem(
     )
 
 
-def _sweep(
+def allocation_sweep(
     name: str, values: list[Any], build, reps: int, seed: int, metrics: tuple[str, ...]
 ) -> list[dict[str, Any]]:
     """One sweep over ``values``, solved once per point; one result block per metric."""
@@ -88,7 +88,7 @@ def run_allocation_benchmark(
         )
 
     sweeps = [
-        *_sweep(
+        *allocation_sweep(
             "w_T",
             [10, 20, 30, 40, 50],
             lambda g, v: base(g, SWEEP_M, v, SWEEP_PT_MW),
@@ -96,7 +96,7 @@ def run_allocation_benchmark(
             seed,
             ("throughput",),
         ),
-        *_sweep(
+        *allocation_sweep(
             "P_T_mw",
             [10.0, 50.0, 100.0, 250.0, 500.0, 1000.0],
             lambda g, v: base(g, SWEEP_M, SWEEP_WT, v),
@@ -104,7 +104,7 @@ def run_allocation_benchmark(
             seed,
             ("throughput",),
         ),
-        *_sweep(  # throughput and energy vs the number of helpers, from the same solves
+        *allocation_sweep(  # throughput and energy vs the number of helpers, from the same solves
             "M",
             [1, 2, 4, 6, 8, 10],
             lambda g, v: base(g, v, SWEEP_WT, 100.0 * v),

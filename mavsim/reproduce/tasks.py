@@ -226,7 +226,7 @@ def _solvers(task: dict[str, Any]) -> dict[str, Any]:
 def _allocation(task: dict[str, Any]) -> dict[str, Any]:
     """``mavsim bench allocation``'s three sweeps for one helper draw (one seed)."""
     from agents.allocation import AllocationProblem
-    from mavsim.bench_allocation import SWEEP_M, SWEEP_PT_MW, SWEEP_WT, _sweep
+    from mavsim.bench_allocation import SWEEP_M, SWEEP_PT_MW, SWEEP_WT, allocation_sweep
 
     comb = task["combination"]
     seed = int_seed("allocation", task["seed"])
@@ -243,7 +243,7 @@ def _allocation(task: dict[str, Any]) -> dict[str, Any]:
 
     metrics = ("throughput", "energy")
     sweeps = {
-        "w_T": _sweep(
+        "w_T": allocation_sweep(
             "w_T",
             list(task["w_T"]),
             lambda g, v: base(g, SWEEP_M, v, SWEEP_PT_MW),
@@ -251,7 +251,7 @@ def _allocation(task: dict[str, Any]) -> dict[str, Any]:
             seed,
             metrics,
         ),
-        "P_T_mw": _sweep(
+        "P_T_mw": allocation_sweep(
             "P_T_mw",
             list(task["P_T_mw"]),
             lambda g, v: base(g, SWEEP_M, SWEEP_WT, v),
@@ -259,7 +259,7 @@ def _allocation(task: dict[str, Any]) -> dict[str, Any]:
             seed,
             metrics,
         ),
-        "M": _sweep(
+        "M": allocation_sweep(
             "M", list(task["M"]), lambda g, v: base(g, v, SWEEP_WT, 100.0 * v), 1, seed, metrics
         ),
     }
