@@ -60,7 +60,10 @@ def run_episode_benchmark(
             recorded.append((res, path.stat().st_size))
     best_plain = min(plain, key=lambda r: r.wall_s)
     best_rec, size = min(recorded, key=lambda r: r[0].wall_s)
-    record_share = best_rec.timing_s["record"] / best_rec.wall_s
+    # what recording costs: the extra wall time (Rerun encodes and writes on its own threads,
+    # so the time inside log_step alone would undercount), as a share of the recorded episode
+    record_share = max(0.0, best_rec.wall_s - best_plain.wall_s) / best_rec.wall_s
+    record_calls_share = best_rec.timing_s["record"] / best_rec.wall_s
     aps_plain = steps * agents / best_plain.wall_s
     aps_rec = steps * agents / best_rec.wall_s
     phases = {k: round(v, 3) for k, v in best_plain.timing_s.items()}
@@ -75,7 +78,7 @@ def run_episode_benchmark(
         "agent_steps_per_s_no_record": round(aps_plain, 1),
         "agent_steps_per_s_record": round(aps_rec, 1),
         "record_share_of_episode": round(record_share, 4),
-        "record_wall_overhead": round(best_rec.wall_s / best_plain.wall_s - 1.0, 4),
+        "record_calls_share_of_episode": round(record_calls_share, 4),
         "rrd_bytes_per_step": round(size / steps),
         "phases_s_no_record": phases,
         "floor_agent_steps_per_s": FLOOR_AGENT_STEPS_PER_S,
