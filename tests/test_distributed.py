@@ -156,3 +156,8 @@ def test_cli_distributed_run_and_bad_worker_count(tmp_path):
     )
     assert bad.returncode == 2
     assert "Traceback" not in bad.stderr and "--run-id" in bad.stderr
+
+
+def test_env_radio_on_a_zenoh_bus_gives_the_in_process_summary(in_process_summary):
+    on_zenoh = Episode(_scene(**{"episode.transport": "zenoh"})).run().summary
+    assert json.dumps(on_zenoh, sort_keys=True) == json.dumps(in_process_summary, sort_keys=True)

@@ -129,23 +129,43 @@ class LossyLink:
     def subscribe(
         self, pattern: str, handler: MessageHandler, position: PositionFn
     ) -> Subscription:
-        """Deliver whole messages matching ``pattern`` that survive the link to ``handler``."""
+        """Deliver whole messages matching ``pattern`` that survive the link to ``handler``.
+
+        ``counts["packets_processed"]`` counts the samples fully handled (the handler returned),
+        which is what a lockstep barrier waits for on a bus that delivers from its own threads.
+        """
 
         def on_bytes(key: str, payload: bytes) -> None:
-            message = self._receive(payload, position)
-            if message is not None:
-                handler(key, message)
+            pkt = self._packet(payload)
+            if pkt is None:
+                return
+            try:
+                message = self._accept(pkt, position)
+                if message is not None:
+                    handler(key, message)
+            finally:
+                with self._lock:
+                    self.counts["packets_processed"] += 1
 
         return self.bus.subscribe(pattern, on_bytes)
 
     def _receive(self, payload: bytes, position: PositionFn) -> Message | None:
+        pkt = self._packet(payload)
+        return None if pkt is None else self._accept(pkt, position)
+
+    def _packet(self, payload: bytes) -> Packet | None:
+        """The packet in ``payload`` if it is another agent's (own and undecodable: None)."""
         try:
             pkt = decode(payload)
         except DecodeError:
-            self.counts["decode_errors"] += 1
+            with self._lock:
+                self.counts["decode_errors"] += 1
             return None
         if not isinstance(pkt, Packet) or pkt.sender == self.agent:
             return None
+        return pkt
+
+    def _accept(self, pkt: Packet, position: PositionFn) -> Message | None:
         self.counts["packets_received"] += 1
         if not 0 <= pkt.index < pkt.count:
             self.counts["decode_errors"] += 1

@@ -150,6 +150,12 @@ class CooperativePerceptionEnv(ParallelEnv):
         self._renderer = Renderer(self.world, rng_for(self._seed, "render"))
         self._vehicle = {a: self.world.agent_vehicle(a) for a in self.possible_agents}
         self._pathloss = self._link_model()
+        # one model for every link, its tables built here (not lazily on a bus thread, where
+        # eleven links would race to build them while a step waits)
+        self._pathloss.evaluate(np.array([100.0]), n_transmitters=self._m_tx())
+        self._shared_model: Any = (
+            FixedPdrLinkModel(1.0) if self.scene.radio.ideal else self._pathloss
+        )
         self._bus = self._make_bus()
         self._radio = Radio(
             self._bus,
@@ -299,7 +305,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         )
 
     def _make_link(self, agent: str) -> LossyLink:
-        model: Any = FixedPdrLinkModel(1.0) if self.scene.radio.ideal else self._link_model()
+        model = self._shared_model
         seed = int(rng_for(self._seed, "channel").integers(0, 2**63 - 1))
         return LossyLink(
             self._bus, f"run{self._seed}", agent, model, seed, n_transmitters=self._m_tx()

@@ -150,7 +150,7 @@ class Radio:
         deadline = time.monotonic() + self.settle_timeout_s
         while True:
             if all(
-                self.links[a].counts["packets_received"] >= self._expected(a, total)
+                self.links[a].counts["packets_processed"] >= self._expected(a, total)
                 for a in self.agents
             ):
                 return True
