@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
+
+# torch's OpenMP threads spin while they wait for each other; when another process holds a
+# core that turns a 1 s detector batch into 20 s. PASSIVE waiting costs little on an idle
+# machine and keeps episodes fast on a busy one. It must be set before torch loads (a user
+# who imports torch first, or sets the variable, keeps their choice).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
 __all__ = ["__version__", "make_aec_env", "make_env"]

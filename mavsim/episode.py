@@ -164,19 +164,18 @@ class Episode:
         roi = scene.episode.roi_ahead_m
         timing = dict.fromkeys(("detect", "agents", "env", "metrics", "record"), 0.0)
         images = 0
-        for k in range(scene.episode.steps):
-            thought = self.host.act(env, obs, infos)
-            actions, per_agent, ego_step = thought.actions, thought.detections, thought.ego
-            timing["detect"] += thought.detect_s
-            timing["agents"] += thought.think_s
-            images += thought.images
+        pending: tuple[Any, ...] | None = None
+        dispatch = getattr(self.host, "dispatch", None)
+
+        def finish(item: tuple[Any, ...]) -> None:
+            """Metrics and recording of a played step (run while the next one is thought)."""
+            nonlocal fates_total, fates_ok, data_bytes, energy_j
+            k, thought, truth, ego_pose, frames, log = item
             c3 = time.perf_counter()
-            truth = env.roi_truth()
-            ego_pose = env.pose(EGO)
+            per_agent, ego_step = thought.detections, thought.ego
             ego_xy = (ego_pose.x_m, ego_pose.y_m)
-            frames = dict(env.frames)
-            # ego alone: its own boxes as they are
-            own = ego_step.own_world  # its detections in the region of interest
+            # ego alone: its own detections in its region of interest, boxes as they are
+            own = ego_step.own_world
             row = {
                 f"ego_only/{m}": v
                 for m, v in ego_t.add(
@@ -195,11 +194,7 @@ class Episode:
             )
             # the ego with each helper whose detections arrived (the paper's EGO+Hk rows)
             for h, wd in ego_step.received.items():
-                pair = fuse(
-                    [own, wd],
-                    scene.episode.fusion,
-                    ego_xy_m=np.array(ego_xy),
-                )
+                pair = fuse([own, wd], scene.episode.fusion, ego_xy_m=np.array(ego_xy))
                 pair_t.setdefault(h, Tallies()).add(
                     self._in_ego_image(pair, ego_pose), pair.foot_xy_m, pair.score, truth, ego_xy
                 )
@@ -222,15 +217,6 @@ class Episode:
                         },
                     }
                 )
-            c4 = time.perf_counter()
-            timing["metrics"] += c4 - c3
-            obs, _rew, _term, _trunc, infos = env.step(actions)
-            c5 = time.perf_counter()
-            timing["env"] += c5 - c4
-            log = env.last_log
-            assert log is not None
-            if observer is not None:
-                observer(k, env, actions, ego_step)
             # each helper alone: what it sent this step, seen from the ego (shared frames: what
             # the ego detected on the frame it received from that helper)
             if scene.episode.share == "frames":
@@ -272,15 +258,40 @@ class Episode:
             row["helpers"] = float(len(ego_step.selected))
             row["energy_j"] = energy_j
             per_step.append(row)
-            c6 = time.perf_counter()
-            timing["metrics"] += c6 - c5
+            c4 = time.perf_counter()
+            timing["metrics"] += c4 - c3
             if self.recorder is not None:
                 self._log_step(
                     k, frames, per_agent, truth, ego_step, fused_boxes, log, link_ok, row
                 )
-                timing["record"] += time.perf_counter() - c6
+                timing["record"] += time.perf_counter() - c4
+
+        for k in range(scene.episode.steps):
+            # the state of step k that the metrics need, before the env moves on
+            truth = env.roi_truth()
+            ego_pose = env.pose(EGO)
+            frames = dict(env.frames)
+            if dispatch is not None:
+                dispatch(env, obs, infos)  # the agents start thinking elsewhere...
+            if pending is not None:
+                finish(pending)  # ...while this process scores the previous step
+                pending = None
+            thought = self.host.act(env, obs, infos)
+            timing["detect"] += thought.detect_s
+            timing["agents"] += thought.think_s
+            images += thought.images
+            c4 = time.perf_counter()
+            obs, _rew, _term, _trunc, infos = env.step(thought.actions)
+            timing["env"] += time.perf_counter() - c4
+            log = env.last_log
+            assert log is not None
+            if observer is not None:
+                observer(k, env, thought.actions, thought.ego)
+            pending = (k, thought, truth, ego_pose, frames, log)
             if progress is not None:
                 progress(k)
+        if pending is not None:
+            finish(pending)
         counts = env.radio_counts()
         env.close()
         wall = time.perf_counter() - t0

@@ -127,6 +127,8 @@ class DistributedAgents:
         self._action_spaces: dict[str, Any] = {}
         self._decls: list[Any] = []
         self._closed = False
+        self._dispatched: tuple[int, list[str], float, float] | None = None
+        self._arrival: dict[str, float] = {}
 
     # ---- lifecycle ------------------------------------------------------------------------
     def start(self, procs: list[subprocess.Popen] | None = None) -> None:
@@ -265,21 +267,34 @@ class DistributedAgents:
                 self.diag.stale_replies += 1
                 return
             self._replies[reply.worker] = reply
+            self._arrival[reply.worker] = time.perf_counter()
             self._cond.notify_all()
 
     # ---- one step ---------------------------------------------------------------------------
-    def act(self, env: Any, obs: dict[str, Any], infos: dict[str, Any]) -> HostStep:
+    def dispatch(self, env: Any, obs: dict[str, Any], infos: dict[str, Any]) -> None:
+        """Publish every live worker's bundle for the current step and render the next step's
+        frames; the caller may then do its own work before ``act`` waits for the replies."""
         k = int(env.step_count)
         with self._cond:
             self._current_step = k
             self._replies = {}
+            self._arrival = {}
             live = sorted(self._alive)
         t0 = time.perf_counter()
         for w in live:
             mine = [a for a in self._agents_of.get(w, []) if a in obs]
             self.session.put(keys.obs_key(self.run, w), encode_observations(k, obs, infos, mine))
         t1 = time.perf_counter()
+        self._dispatched = (k, live, t0, t1)
         env.prefetch_frames()  # the next frames, while the workers think
+
+    def act(self, env: Any, obs: dict[str, Any], infos: dict[str, Any]) -> HostStep:
+        k = int(env.step_count)
+        if self._dispatched is None or self._dispatched[0] != k:
+            self.dispatch(env, obs, infos)
+        assert self._dispatched is not None
+        _k, live, t0, t1 = self._dispatched
+        self._dispatched = None
         deadline = t1 + (self.first_step_deadline_s if k == 0 else self.step_deadline_s)
         with self._cond:
             while True:
@@ -293,11 +308,11 @@ class DistributedAgents:
                     break
                 self._cond.wait(timeout=left)
             replies = dict(self._replies)
+            last = max(self._arrival.values(), default=time.perf_counter())
             self._current_step = -1
             self._next_step = k + 1
-        t2 = time.perf_counter()
         self.diag.publish_s.append(t1 - t0)
-        self.diag.wait_s.append(t2 - t0)
+        self.diag.wait_s.append(last - t0)  # publish to the last reply
         self.diag.worker_busy_s.append(max((r.detect_s for r in replies.values()), default=0.0))
         actions: dict[str, Any] = {}
         dets: dict[str, list[Any]] = {a: [] for a in obs}

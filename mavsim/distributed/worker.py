@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mavsim.distributed import keys
 from mavsim.distributed.wire import WireError, decode_observations, encode_reply
 from mavsim.errors import UserError
@@ -90,6 +92,9 @@ def run_worker(
         all_agents = ["ego", *(f"vehicle_{k + 1}" for k in range(n))]
         behaviours = make_behaviours(scene, mine, all_agents)
         detector = load_class(scene.episode.agents.detector, "detector")()
+        cam = scene.camera
+        for b in range(1, min(len(mine), 4) + 1):  # warm up before we say we are alive
+            detector.detect(np.zeros((b, cam.height_px, cam.width_px, 3), np.uint8))
         obs_spaces = {a: sp.observation_space(scene, a == "ego") for a in mine}
         recorder = None
         if record is not None:
