@@ -68,6 +68,15 @@ def train_detector_command(
         str, typer.Option(help="Held-out seeds for the model card.")
     ] = DEFAULT_EVAL_SEEDS,
     views: Annotated[int, typer.Option(min=1, max=200, help="Views per evaluation scene.")] = 10,
+    threads: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            max=64,
+            help="Torch threads (default: min(2, cores)); the weights are bit-identical only "
+            "for the same seed and thread count.",
+        ),
+    ] = None,
 ) -> None:
     """Train the built-in detector from scratch on mavsim renders; evaluate; write the card."""
     from agents.perception.card import eval_table, write_model_card
@@ -79,7 +88,7 @@ def train_detector_command(
         seed=seed,
         steps=steps,
         time_budget_s=time_budget_s,
-        threads=max(1, min(2, os.cpu_count() or 1)),
+        threads=threads or max(1, min(2, os.cpu_count() or 1)),
     )
     con = Console(stderr=True)
     with Progress(

@@ -163,6 +163,8 @@ class Episode:
         helpers_ever: set[str] = set()
         roi = scene.episode.roi_ahead_m
         timing = dict.fromkeys(("detect", "agents", "env", "metrics", "record"), 0.0)
+        vr_ego: list[float] = []
+        vr_coop: list[float] = []
         images = 0
         pending: tuple[Any, ...] | None = None
         dispatch = getattr(self.host, "dispatch", None)
@@ -170,7 +172,7 @@ class Episode:
         def finish(item: tuple[Any, ...]) -> None:
             """Metrics and recording of a played step (run while the next one is thought)."""
             nonlocal fates_total, fates_ok, data_bytes, energy_j
-            k, thought, truth, ego_pose, frames, log = item
+            k, thought, truth, ego_pose, frames, log, ranges = item
             c3 = time.perf_counter()
             per_agent, ego_step = thought.detections, thought.ego
             ego_xy = (ego_pose.x_m, ego_pose.y_m)
@@ -254,6 +256,17 @@ class Episode:
                     lost[f.cause or "unknown"] = lost.get(f.cause or "unknown", 0) + 1
                 if f.kind in DATA_KINDS and f.receiver == EGO:
                     link_ok.setdefault(f.sender, []).append(int(f.delivered))
+            # visual range: the ego's own, and the contiguous stretch ahead that the ego and the
+            # helpers whose data reached it this step cover together
+            x_m, r_eff = ranges
+            arrived = [env.vehicle_of(h) for h in ego_step.received]
+            v0 = env.vehicle_of(EGO)
+            own_r = float(r_eff[v0])
+            coop_r = contiguous_reach_m(x_m[arrived] - x_m[v0], r_eff[arrived], own_r)
+            vr_ego.append(own_r)
+            vr_coop.append(coop_r)
+            row["visual_range/ego_m"] = own_r
+            row["visual_range/cooperative_m"] = coop_r
             row["message_delivery_ratio"] = ok_step / tot_step if tot_step else 1.0
             row["helpers"] = float(len(ego_step.selected))
             row["energy_j"] = energy_j
@@ -271,6 +284,7 @@ class Episode:
             truth = env.roi_truth()
             ego_pose = env.pose(EGO)
             frames = dict(env.frames)
+            ranges = env.visual_ranges()
             if dispatch is not None:
                 dispatch(env, obs, infos)  # the agents start thinking elsewhere...
             if pending is not None:
@@ -287,7 +301,7 @@ class Episode:
             assert log is not None
             if observer is not None:
                 observer(k, env, thought.actions, thought.ego)
-            pending = (k, thought, truth, ego_pose, frames, log)
+            pending = (k, thought, truth, ego_pose, frames, log, ranges)
             if progress is not None:
                 progress(k)
         if pending is not None:
@@ -311,6 +325,11 @@ class Episode:
             "cooperative": coop_t.summary(),
             "helpers": {h: helper_t[h].summary() for h in sorted(helper_t, key=_agent_key)},
             "ego_plus": {h: pair_t[h].summary() for h in sorted(pair_t, key=_agent_key)},
+            "visual_range_m": {
+                "ego": _r(np.mean(vr_ego), 2) if vr_ego else None,
+                "cooperative": _r(np.mean(vr_coop), 2) if vr_coop else None,
+                "extension": _r(np.mean(np.subtract(vr_coop, vr_ego)), 2) if vr_ego else None,
+            },
             "packet_delivery_ratio": _r(counts.get("packets_delivered", 0) / received)
             if received
             else None,
@@ -452,6 +471,19 @@ class Episode:
                 metrics={k2: float(v) for k2, v in row.items()},
             )
         )
+
+
+def contiguous_reach_m(offsets_m: np.ndarray, ranges_m: np.ndarray, own_m: float) -> float:
+    """How far ahead the ego sees, contiguously, with helpers ``offsets_m`` ahead of it that
+    each see ``ranges_m`` further: the union of [0, own] and [offset_i, offset_i + range_i]
+    grown from 0 while the intervals touch (a gap stops it), in m."""
+    reach = float(own_m)
+    order = np.argsort(offsets_m, kind="stable")
+    for o, r in zip(np.asarray(offsets_m)[order], np.asarray(ranges_m)[order], strict=True):
+        if o > reach:
+            break
+        reach = max(reach, float(o + r))
+    return reach
 
 
 def _agent_key(name: str) -> tuple[int, str]:

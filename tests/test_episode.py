@@ -213,3 +213,19 @@ def test_recording_holds_every_step_of_every_participating_agent(detector, tmp_p
             assert k in summary.image_steps[h], (h, k)
             assert k in summary.detection_steps[h], (h, k)
     assert "cooperative/f1" in summary.metrics
+
+
+def test_contiguous_reach_stops_at_a_gap():
+    from mavsim.episode import contiguous_reach_m
+
+    # ego sees 20 m; helpers at 15 m (sees 30 -> 45), 50 m (gap from 45: not reached)
+    assert contiguous_reach_m(np.array([50.0, 15.0]), np.array([30.0, 30.0]), 20.0) == 45.0
+    assert contiguous_reach_m(np.array([]), np.array([]), 20.0) == 20.0
+    assert contiguous_reach_m(np.array([15.0, 44.0]), np.array([30.0, 10.0]), 20.0) == 54.0
+
+
+def test_summary_reports_the_visual_range_extension(proposed):
+    vr = proposed[0].summary["visual_range_m"]
+    assert vr["cooperative"] >= vr["ego"] > 0
+    assert vr["extension"] == pytest.approx(vr["cooperative"] - vr["ego"], abs=0.02)
+    assert vr["extension"] > 0

@@ -280,6 +280,13 @@ class CooperativePerceptionEnv(ParallelEnv):
             "image_box_xyxy_px": boxes,
         }
 
+    def visual_ranges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length x_m and effective visual range min(R_it, MOR) in m of every vehicle at the
+        current step (the paper's quantities)."""
+        assert self.world is not None
+        t = np.array([self.t_s])
+        return self.world.positions_m(t)[0], self.world.effective_visual_range_m(t)[0]
+
     def pose(self, agent: str) -> CameraPose:
         assert self.world is not None
         return self.world.camera_pose(self._vehicle[agent], self.t_s)
