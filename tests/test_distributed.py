@@ -161,3 +161,56 @@ def test_cli_distributed_run_and_bad_worker_count(tmp_path):
 def test_env_radio_on_a_zenoh_bus_gives_the_in_process_summary(in_process_summary):
     on_zenoh = Episode(_scene(**{"episode.transport": "zenoh"})).run().summary
     assert json.dumps(on_zenoh, sort_keys=True) == json.dumps(in_process_summary, sort_keys=True)
+
+
+def test_workers_started_by_hand_serve_the_run(in_process_summary):
+    import threading
+
+    from mavsim.distributed.coordinator import free_loopback_port
+
+    port = free_loopback_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    out: dict = {}
+
+    def env_side():
+        try:
+            out["r"] = run_distributed(
+                _scene(), record_path=None, workers=0, listen=endpoint, run_id="t-hand"
+            )
+        except Exception as exc:  # surfaced by the assertion below
+            out["error"] = exc
+
+    thread = threading.Thread(target=env_side)
+    thread.start()
+    agents = ["ego", *(f"vehicle_{k}" for k in range(1, 11))]
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "mavsim",
+                "agent",
+                "--run",
+                "t-hand",
+                "--connect",
+                endpoint,
+                "--agents",
+                ",".join(part),
+                "--worker-id",
+                f"hand{i}",
+                "--quiet",
+            ],
+            env={**os.environ, "OMP_NUM_THREADS": "1"},
+        )
+        for i, part in enumerate((agents[:6], agents[6:]))
+    ]
+    thread.join(timeout=240)
+    for p in procs:
+        p.wait(timeout=30)
+    assert "error" not in out, out.get("error")
+    assert [p.returncode for p in procs] == [0, 0]
+    r = out["r"]
+    assert set(r.diagnostics["workers"]) == {"hand0", "hand1"}
+    assert json.dumps(r.result.summary, sort_keys=True) == json.dumps(
+        in_process_summary, sort_keys=True
+    )
