@@ -122,9 +122,10 @@ class Episode:
         bus_factory: Callable[[], Bus] | None = None,
         detector: Any = None,
         host: AgentHost | None = None,
+        lazy_frames: bool = False,
     ) -> None:
         self.scene = scene
-        self.env = CooperativePerceptionEnv(scene, bus_factory=bus_factory)
+        self.env = CooperativePerceptionEnv(scene, bus_factory=bus_factory, lazy_frames=lazy_frames)
         if host is None:
             spec = scene.episode.agents
             det = detector if detector is not None else load_class(spec.detector, "detector")()
@@ -283,7 +284,6 @@ class Episode:
             # the state of step k that the metrics need, before the env moves on
             truth = env.roi_truth()
             ego_pose = env.pose(EGO)
-            frames = dict(env.frames)
             ranges = env.visual_ranges()
             if dispatch is not None:
                 dispatch(env, obs, infos)  # the agents start thinking elsewhere...
@@ -291,6 +291,11 @@ class Episode:
                 finish(pending)  # ...while this process scores the previous step
                 pending = None
             thought = self.host.act(env, obs, infos)
+            frames = {}
+            if self.recorder is not None:  # the cameras the recording shows at this step
+                shown = {EGO, *thought.ego.selected}
+                shown |= {a for a, d in thought.detections.items() if d}
+                frames = {a: env.frame(a) for a in env.agents if a in shown}
             timing["detect"] += thought.detect_s
             timing["agents"] += thought.think_s
             images += thought.images

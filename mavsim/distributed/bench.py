@@ -15,10 +15,15 @@ from mavsim.scene import DEFAULT_SCENE, load_scene
 
 
 def run_distributed_benchmark(
-    scene_name: str = DEFAULT_SCENE, steps: int = 100, workers: tuple[int, ...] = (1, 2, 3)
+    scene_name: str = DEFAULT_SCENE,
+    steps: int = 100,
+    workers: tuple[int, ...] = (1, 2, 3),
+    repeats: int = 2,
 ) -> dict[str, Any]:
     """Wall time of the same episode (no recording) in-process and distributed over each K in
-    ``workers``, in one run on one machine; checks that every summary is the same."""
+    ``workers``, in one run on one machine, best of ``repeats`` each (episode time: from the
+    env's reset to the last step, workers already up; their start-up is reported apart);
+    checks that every summary is the same."""
     import torch
 
     from mavsim.bench_episode import cores_available
@@ -30,14 +35,19 @@ def run_distributed_benchmark(
     torch.set_num_threads(cores_available())
     detector = load_class(scene.episode.agents.detector, "detector")()
     run_scene(load_scene(scene_name, {"episode.steps": 3}), record_path=None, detector=detector)
-    t0 = time.perf_counter()
-    base = run_scene(scene, record_path=None, detector=detector)
-    in_process_s = time.perf_counter() - t0
+    runs = [run_scene(scene, record_path=None, detector=detector) for _ in range(repeats)]
+    base = min(runs, key=lambda r: r.wall_s)
+    in_process_s = base.wall_s
     rows: list[dict[str, Any]] = []
     for k in workers:
-        t0 = time.perf_counter()
-        out = run_distributed(scene, record_path=None, workers=k, run_id=f"bench-{os.getpid()}-{k}")
-        wall = time.perf_counter() - t0
+        tries = []
+        for r in range(repeats):
+            t0 = time.perf_counter()
+            o = run_distributed(
+                scene, record_path=None, workers=k, run_id=f"bench-{os.getpid()}-{k}-{r}"
+            )
+            tries.append((o, time.perf_counter() - t0))
+        out, wall = min(tries, key=lambda ow: ow[0].result.wall_s)
         d = out.diagnostics
         rows.append(
             {
@@ -48,7 +58,7 @@ def run_distributed_benchmark(
                 "speedup_vs_in_process": round(in_process_s / out.result.wall_s, 3),
                 "lockstep_overhead_ms_p50": d["lockstep_overhead_ms_p50"],
                 "lockstep_overhead_ms_p99": d["lockstep_overhead_ms_p99"],
-                "summary_equal": out.result.summary == base.summary,
+                "summary_equal": all(o.result.summary == base.summary for o, _ in tries),
             }
         )
     two = next((r for r in rows if r["workers"] == 2), None)
@@ -56,6 +66,7 @@ def run_distributed_benchmark(
         "scene": scene.name,
         "steps": steps,
         "in_process_s": round(in_process_s, 3),
+        "repeats": repeats,
         "distributed": rows,
         "floor": "2 workers on 2 cores no slower than in-process (episode time)",
         "meets_floor": None if two is None else bool(two["episode_s"] <= in_process_s),
@@ -67,6 +78,7 @@ def run_distributed_benchmark(
 def bench_distributed_command(
     steps: Annotated[int, typer.Option(min=1, max=10_000, help="Episode steps.")] = 100,
     workers: Annotated[str, typer.Option(help="Worker counts to try, comma list.")] = "1,2,3",
+    repeats: Annotated[int, typer.Option(min=1, max=10, help="Runs of each, best kept.")] = 2,
     json_: Annotated[bool, typer.Option("--json", help="Print JSON only.")] = False,
 ) -> None:
     """Episode wall time in-process vs distributed over K workers (zenoh on loopback), and the
@@ -77,7 +89,7 @@ def bench_distributed_command(
         raise typer.BadParameter(f"{workers!r}: expected a comma list of integers") from None
     if not ks or any(k < 1 or k > 16 for k in ks):
         raise typer.BadParameter(f"{workers!r}: worker counts must be 1..16")
-    out = run_distributed_benchmark(DEFAULT_SCENE, steps, ks)
+    out = run_distributed_benchmark(DEFAULT_SCENE, steps, ks, repeats)
     if json_:
         typer.echo(json.dumps(out, indent=2))
         return

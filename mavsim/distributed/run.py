@@ -106,7 +106,7 @@ def run_distributed(
             host.start(procs)
             if parts is not None:
                 recorder = Recorder(parts / "env.rrd", recording_id=run)
-            episode = Episode(scene, recorder=recorder, host=host)
+            episode = Episode(scene, recorder=recorder, host=host, lazy_frames=True)
 
             def on_step(k: int) -> None:
                 if progress is not None:

@@ -129,7 +129,7 @@ def encode_observations(
     for a in agents:
         o = obs[a]
         out[a] = {
-            "obs": {k: pack_array(np.asarray(v)) for k, v in o.items()},
+            "obs": {k: pack_array(np.asarray(v)) for k, v in o.items() if v is not None},
             "inbox": [encode_message(m) for m in infos[a].get("inbox", [])],
             "t_s": float(infos[a]["t_s"]),
         }
@@ -146,7 +146,8 @@ class Observations:
 
 def decode_observations(data: bytes, spaces: dict[str, Any]) -> Observations:
     """Validate against the agents' observation spaces; undecodable inbox messages are dropped
-    and counted."""
+    and counted. An agent's ``image`` may be absent (the worker renders its own camera); every
+    other key must be there and in its space."""
     obj = _unpack(data, "observations")
     step = _int(obj.get("step"), "step")
     agents = obj.get("agents")
@@ -160,7 +161,11 @@ def decode_observations(data: bytes, spaces: dict[str, Any]) -> Observations:
         if not isinstance(raw, dict):
             raise WireError(f"observations: {a}: no obs")
         o = {k: unpack_array(v, f"{a}.{k}") for k, v in raw.items()}
-        if not spaces[a].contains(o):
+        space = spaces[a]
+        need = set(space.spaces) - {"image"}
+        if not need <= set(o) <= set(space.spaces) or not all(
+            space.spaces[k].contains(v) for k, v in o.items()
+        ):
             raise WireError(f"observations: {a}: outside its observation space")
         inbox: list[Message] = []
         for m in item.get("inbox", []) if isinstance(item.get("inbox"), list) else []:

@@ -79,6 +79,9 @@ def run_worker(
 
     from mavsim.env import spaces as sp
     from mavsim.hosts import load_class, make_behaviours, think
+    from mavsim.seeding import rng_for
+    from mavsim.sensors import Renderer
+    from mavsim.world import World
 
     keys.check_name(run, "--run")
     keys.check_name(worker, "--worker-id")
@@ -96,6 +99,11 @@ def run_worker(
         for b in range(1, min(len(mine), 4) + 1):  # warm up before we say we are alive
             detector.detect(np.zeros((b, cam.height_px, cam.width_px, 3), np.uint8))
         obs_spaces = {a: sp.observation_space(scene, a == "ego") for a in mine}
+        # every vehicle renders its own camera: the same world and renderer as the env's (the
+        # scene's seed and "render" stream), so the frames are the env's, bit for bit
+        world = World.from_scene(scene)
+        renderer = Renderer(world, rng_for(scene.seed, "render"))
+        vehicle = {a: world.agent_vehicle(a) for a in mine}
         recorder = None
         if record is not None:
             from mavsim.recorder import Recorder
@@ -127,6 +135,11 @@ def run_worker(
                     continue
                 stats.bad_inbox_messages += bundle.bad_messages
                 t0 = time.perf_counter()
+                for a, o in bundle.obs.items():
+                    if "image" not in o:
+                        o["image"] = renderer.render_vehicle(
+                            vehicle[a], bundle.infos[a]["t_s"]
+                        ).image
                 step = think(behaviours, detector, list(bundle.obs), bundle.obs, bundle.infos)
                 busy = time.perf_counter() - t0
                 ego = step.ego if "ego" in mine else None

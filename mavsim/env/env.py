@@ -94,6 +94,11 @@ class CooperativePerceptionEnv(ParallelEnv):
         bus_factory: makes the message bus for an episode (default: in-process, or a loopback
             zenoh peer when ``scene.episode.transport`` is zenoh).
         render_mode: ``rgb_array`` (a bird's-eye view) or None.
+        lazy_frames: render only the ego's camera every step and the others' when the env
+            needs them (thumbnails, shared frames, ``frame(agent)``); observations then carry
+            ``image=None`` for the other agents. For hosts whose agents render their own camera
+            (distributed workers); not for PettingZoo users, whose observations must hold
+            every image.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -107,8 +112,10 @@ class CooperativePerceptionEnv(ParallelEnv):
         scene: Scene,
         bus_factory: Callable[[], Bus] | None = None,
         render_mode: str | None = "rgb_array",
+        lazy_frames: bool = False,
     ) -> None:
         self.scene = scene
+        self.lazy_frames = lazy_frames
         self.render_mode = render_mode
         self._bus_factory = bus_factory
         n = scene.cp.volunteers
@@ -126,6 +133,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         self.frames: dict[str, Frame] = {}
         self.last_log: StepLog | None = None
         self._prefetched: tuple[int, dict[str, Frame]] | None = None
+        self._poses: dict[str, CameraPose] = {}
 
     # ---- PettingZoo API ------------------------------------------------------------------
     def observation_space(self, agent: str) -> sp.spaces.Dict:
@@ -236,10 +244,19 @@ class CooperativePerceptionEnv(ParallelEnv):
             return
         k = self.step_count + 1
         t = k * self.scene.cp.dt_s
+        who = [EGO] if self.lazy_frames else self.agents
         self._prefetched = (
             k,
-            {a: self._renderer.render_vehicle(self._vehicle[a], t) for a in self.agents},
+            {a: self._renderer.render_vehicle(self._vehicle[a], t) for a in who},
         )
+
+    def frame(self, agent: str) -> Frame:
+        """``agent``'s camera frame at the current step (rendered now if not yet)."""
+        f = self.frames.get(agent)
+        if f is None:
+            f = self._renderer.render_vehicle(self._vehicle[agent], self.t_s)
+            self.frames[agent] = f
+        return f
 
     def vehicle_of(self, agent: str) -> int:
         return self._vehicle[agent]
@@ -340,17 +357,20 @@ class CooperativePerceptionEnv(ParallelEnv):
         t = self.t_s
         pre = self._prefetched
         self._prefetched = None
+        eager = [EGO] if self.lazy_frames else self.agents
         if pre is not None and pre[0] == self.step_count:
-            self.frames = {a: pre[1][a] for a in self.agents}
+            self.frames = {a: pre[1][a] for a in eager if a in pre[1]}
         else:
-            self.frames = {
-                a: self._renderer.render_vehicle(self._vehicle[a], t) for a in self.agents
-            }
+            self.frames = {}
+        for a in eager:
+            if a not in self.frames:
+                self.frames[a] = self._renderer.render_vehicle(self._vehicle[a], t)
+        self._poses = {a: world.camera_pose(self._vehicle[a], t) for a in self.agents}
         vr = world.visual_range_m(np.array([t]))[0]
         obs: dict[str, Any] = {}
         for a in self.agents:
             v = self._vehicle[a]
-            pose = self.frames[a].pose
+            pose = self._poses[a]
             state = np.array(
                 [
                     pose.x_m,
@@ -364,7 +384,8 @@ class CooperativePerceptionEnv(ParallelEnv):
                 ],
                 np.float32,
             )
-            o: dict[str, Any] = {"image": self.frames[a].image, "state": state}
+            f = self.frames.get(a)
+            o: dict[str, Any] = {"image": None if f is None else f.image, "state": state}
             if a == EGO:
                 table = self._volunteer_table.copy()
                 answered = self._volunteer_step >= 0
@@ -461,7 +482,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         radio = self._radio
         assert radio is not None
         msg = build(radio.next_seq(agent))
-        pose = self.frames[agent].pose
+        pose = self._poses[agent]
         radio.send(
             agent,
             topic,
@@ -476,7 +497,7 @@ class CooperativePerceptionEnv(ParallelEnv):
 
     def _act_ego(self, k: int, act: dict[str, Any], log: StepLog) -> None:
         r, cp = self.scene.radio, self.scene.cp
-        pose = self.frames[EGO].pose
+        pose = self._poses[EGO]
         t = self.t_s
         helpers = tuple(self.possible_agents[1:])
         if int(act.get("request", 0)) == 1:
@@ -534,8 +555,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         assert world is not None
         r = self.scene.radio
         g = self._grants[a]
-        frame = self.frames[a]
-        pose = frame.pose
+        pose = self._poses[a]
         t = self.t_s
         if (
             int(act.get("volunteer", 0)) == 1
@@ -544,10 +564,10 @@ class CooperativePerceptionEnv(ParallelEnv):
         ):
             g.answered_step = g.request_step
             v = self._vehicle[a]
-            ego_pose = self.frames[EGO].pose
+            ego_pose = self._poses[EGO]
             d = math.hypot(pose.x_m - ego_pose.x_m, pose.y_m - ego_pose.y_m)
             rssi = r.control_power_dbm - float(self._pathloss.pathloss_db(np.array([d]))[0])
-            thumb = thumbnail_jpeg(frame.image)
+            thumb = thumbnail_jpeg(self.frame(a).image)
             vr = float(world.visual_range_m(np.array([t]))[0, v])
             self._send(
                 log,
@@ -602,7 +622,7 @@ class CooperativePerceptionEnv(ParallelEnv):
                 MIN_STRIPE_BYTES, transport_block_bytes(g.rbs) - FRAME_CHUNK_OVERHEAD_BYTES
             )
             chunks = frame_to_chunks(
-                frame.image,
+                self.frame(a).image,
                 sender=a,
                 seq=0,
                 step=k,
@@ -647,7 +667,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         else:
             n = int(ego_action.get("n_fused", 0))
             fused = np.asarray(ego_action.get("fused", np.zeros((0, 5))), np.float64)[:n]
-        pose = self.frames[EGO].pose
+        pose = self._poses[EGO]
         match = match_bev(
             fused[:, :2], fused[:, 4], truth["feet_xy_m"], origin_xy_m=(pose.x_m, pose.y_m)
         )
