@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from agents.perception import (
     WEIGHTS_PATH,
     Detections,
+    Detector,
     DetectorInputError,
     ExternalDetectorError,
     TinyCenterNetDetector,
@@ -174,3 +175,116 @@ def test_cli_weights_path_matches_the_package() -> None:
     from mavsim import detector_cli
 
     assert detector_cli.WEIGHTS_PATH == WEIGHTS_PATH
+
+
+class _LowScoreOracle(Detector):
+    """Returns each frame's ground truth at score 0.2, honouring its own score threshold."""
+
+    def __init__(self, frames: list[LabelledFrame], threshold: float = 0.35) -> None:
+        super().__init__(threshold)
+        self.frames = frames
+
+    def _detect(self, batch: np.ndarray) -> list[Detections]:
+        out = []
+        for img in batch:
+            f = self.frames[int(img[0, 0, 0])]
+            scores = np.full(len(f.boxes), 0.2, np.float32)
+            keep = scores >= self.score_threshold
+            out.append(Detections(f.boxes[keep], scores[keep], np.zeros(int(keep.sum()), np.int64)))
+        return out
+
+
+def test_ap_uses_detections_below_the_operating_threshold(monkeypatch) -> None:
+    """Regression: AP was computed only from detections above the operating threshold (the
+    detector decoded at 0.35), which truncates the precision-recall curve at the operating
+    recall. Perfect boxes scored 0.2 must give AP 1 while recall at the threshold 0.35 is 0."""
+    import agents.perception.data as data
+
+    frames = []
+    for k in range(3):
+        img = np.zeros((192, 320, 3), np.uint8)
+        img[0, 0, 0] = k
+        frames.append(
+            LabelledFrame(
+                img,
+                np.array([[10 + 40 * k, 10, 20 + 40 * k, 40]], np.float32),
+                np.array([20.0]),
+                np.zeros((0, 4), np.float32),
+                None,
+            )
+        )
+    monkeypatch.setattr(data, "evaluation_set", lambda seeds, mor, views: frames)
+    det = _LowScoreOracle(frames)
+    report = evaluate_detector(det, [0], views=1, fogs={"clear": None})["clear"]
+    assert report["ap50"] == pytest.approx(1.0)
+    assert report["recall"] == 0.0 and report["tp"] == 0  # operating point still at 0.35
+    assert det.score_threshold == 0.35  # restored
+
+
+def _training_frames() -> list[LabelledFrame]:
+    from agents.perception.data import frames_for_seed
+
+    return frames_for_seed(TRAIN_SEED_BASE + 100, None, 6, True) + frames_for_seed(
+        TRAIN_SEED_BASE + 101, None, 6, True
+    )
+
+
+@pytest.mark.parametrize("dense", [False, True])
+def test_targets_round_trip_through_decode(dense: bool) -> None:
+    """Encoding a frame's ground truth (flipped or not) and decoding the targets as if they were
+    perfect network outputs gives the ground-truth boxes back (pixel-centre coordinates: a flip
+    maps x to W - 1 - x). Only pedestrians sharing a stride-4 cell with another may be lost."""
+    from agents.perception.centernet import decode
+    from agents.perception.detector import box_iou
+    from agents.perception.train import targets
+
+    frames = _training_frames()
+    h, w = frames[0].image.shape[:2]
+    for flip_all in (False, True):
+        flip = np.full(len(frames), flip_all)
+        t = targets(frames, flip, h // 4, w // 4, dense)
+        out = torch.zeros(len(frames), 5, h // 4, w // 4)
+        out[:, 0] = torch.logit(t["heat"].clamp(1e-6, 1 - 1e-6))
+        flat = out.permute(0, 2, 3, 1).reshape(-1, 5).clone()
+        flat[t["idx"], 1:3] = t["size"]
+        flat[t["idx"], 3:5] = t["off"]
+        out = flat.reshape(len(frames), h // 4, w // 4, 5).permute(0, 3, 1, 2).contiguous()
+        best = []
+        for f, d in zip(frames, decode(out, 0.35, 0.5, h, w), strict=True):
+            gt = f.boxes.copy()
+            if flip_all:
+                gt[:, [0, 2]] = w - 1 - gt[:, [2, 0]]
+            if len(gt):
+                iou = box_iou(gt, d.boxes_xyxy_px) if len(d) else np.zeros((len(gt), 1))
+                best += list(iou.max(1))
+        best = np.asarray(best)
+        assert best.size >= 20
+        assert np.mean(best >= 0.99) >= 0.95, (flip_all, np.sort(best)[:5])
+
+
+def test_shuffle_buffer_yields_every_frame_once_deterministically() -> None:
+    from agents.perception.data import shuffled
+
+    def draw(seed: int) -> list[int]:
+        return list(shuffled(iter(range(100)), 16, np.random.default_rng(seed)))
+
+    a = draw(3)
+    assert a == draw(3) and a != list(range(100))
+    assert len(set(a)) == len(a) and set(a) <= set(range(100))
+    assert list(shuffled(iter(range(5)), 0, np.random.default_rng(0))) == list(range(5))
+
+
+def test_context_variant_saves_loads_and_fuses(tmp_path) -> None:
+    from agents.perception.centernet import fuse_batchnorm
+
+    torch.manual_seed(0)
+    model = TinyCenterNet((8, 16, 24), context=32).eval()
+    path = tmp_path / "ctx.pt"
+    save_model(model, path)
+    loaded = load_model(path)
+    assert loaded.context == 32 and loaded.widths == (8, 16, 24)
+    x = torch.rand(2, 3, 64, 96)
+    with torch.no_grad():
+        ref = model(x)
+        assert torch.allclose(loaded(x), ref)
+        assert torch.allclose(fuse_batchnorm(loaded)(x), ref, atol=1e-4)

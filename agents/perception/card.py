@@ -43,22 +43,54 @@ def write_model_card(
 ) -> None:
     """Write MODEL_CARD.md and the raw numbers (JSON) next to the weights."""
     cfg = train_info["config"]
+    widths = "/".join(str(w) for w in cfg.get("widths", (12, 24, 48)))
+    context = int(cfg.get("context", 0))
+    arch = (
+        f"a three-scale conv backbone (strides 4, 8 and 16, widths {widths}/{context}, "
+        "BatchNorm + ReLU), the stride-16 context added into stride 8, fused at stride 4"
+        if context
+        else f"a two-scale conv backbone (strides 4 and 8, widths {widths}, BatchNorm + ReLU), "
+        "fused at stride 4"
+    )
+    reg = "L1 log size / offset"
+    if cfg.get("dense_regression"):
+        reg += (
+            " at every cell of each pedestrian's central region (Gaussian-weighted, "
+            "normalised per pedestrian)"
+        )
+    else:
+        reg += " at the centre cells"
+    loss = f"{cfg['size_weight']} x L1 log size + {cfg['offset_weight']} x L1 offset"
+    if cfg.get("giou_weight", 0.0):
+        loss += f" + {cfg['giou_weight']} x GIoU of the decoded box"
+    command = f"mavsim train-detector --seed {cfg['seed']} --out {path.name}"
+    if cfg.get("steps", 3000) != 3000:
+        command += f" --steps {cfg['steps']}"
+    command += f" --threads {cfg['threads']}"
+    shuffle = (
+        f", drawn through a shuffle buffer of {cfg['shuffle_buffer']} frames (a batch mixes "
+        "scenes and fogs)"
+        if cfg.get("shuffle_buffer", 0) > 1
+        else ""
+    )
     fogs = ", ".join("clear" if f is None else f"{f:g} m" for f in TRAIN_FOGS)
     text = f"""# TinyCenterNet pedestrian detector (mavsim)
 
 Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Regenerate with
-`mavsim train-detector --seed {cfg["seed"]} --out {path.name}`.
+`{command}`
+(bit-identical for the same seed and thread count on the same machine).
 
 ## Model
-CenterNet-style, from scratch: a two-scale conv backbone (strides 4 and 8, widths 12/24/48,
-BatchNorm + ReLU), fused at stride 4; one head with a pedestrian heatmap, log box size and
-centre offset. Decoding: 3x3 peak picking, top 64, score threshold {threshold}, NMS IoU 0.5.
+CenterNet-style, from scratch: {arch};
+one head with a pedestrian heatmap, log box size and centre offset. Decoding: 3x3 peak
+picking, top 64, score threshold {threshold}, NMS IoU 0.5.
 
 ## Data recipe
 Online renders of random `foggy_highway` variants (road straight / curved / winding, 2-4
 lanes, 4-30 vehicles/km/lane, 12-40 pedestrians 3-200 m ahead, 20-160 distractors/km,
 airlight 0.65-0.9, daylight 0.6-1.2, exposure 0-12 ms, noise 0.5-4 DN), fog drawn from
-[{fogs}]; 12 views per scene (random agents and times), random horizontal flips. Scene seeds
+[{fogs}]; {cfg.get("views_per_scene", 12)} views per scene (random agents and times){shuffle},
+random horizontal flips. Scene seeds
 start at {TRAIN_SEED_BASE}; evaluation seeds are below it (held out). Positives: pedestrians with
 visible fraction >= {VISIBLE_MIN}, at least {TRAIN_MIN_HEIGHT_PX:g} px tall and fog transmission
 >= {TRAIN_MIN_TRANSMISSION}; other partly visible pedestrians are ignored in the loss.
@@ -66,14 +98,14 @@ visible fraction >= {VISIBLE_MIN}, at least {TRAIN_MIN_HEIGHT_PX:g} px tall and 
 ## Training
 AdamW, lr {cfg["lr"]} cosine, weight decay {cfg["weight_decay"]}, batch {cfg["batch"]},
 {train_info["steps_done"]} steps ({train_info["frames_seen"]} frames) in {train_info["train_s"]} s
-on {cfg["threads"]} CPU threads; CenterNet focal loss + {cfg["size_weight"]} x L1 log size +
-{cfg["offset_weight"]} x L1 offset. Seed {cfg["seed"]}.
+on {cfg["threads"]} CPU thread(s); CenterNet focal loss + {loss};
+{reg}. Seed {cfg["seed"]}.
 
 ## Evaluation
 Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition.
 Ground truth: pedestrians with visible fraction >= {VISIBLE_MIN} inside the image (however far
-or fogged); COCO 101-point AP at IoU 0.5; precision / recall / F1 / mean IoU at the operating
-threshold.
+or fogged); COCO 101-point AP at IoU 0.5 over all detections scoring >= 0.01; precision /
+recall / F1 / mean IoU at the operating threshold {threshold}.
 
 {eval_table(report)}
 """

@@ -30,16 +30,24 @@ def _cbr(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
 class TinyCenterNet(nn.Module):
     """Two-scale backbone (strides 4 and 8), fused at stride 4, one 5-channel head.
 
+    With ``context > 0`` a third, cheap stage at stride 16 (``context`` channels) widens the
+    receptive field for near, tall pedestrians; it is upsampled and added into the stride-8
+    features before the fusion.
+
     Output channels: 0 heatmap logit, 1-2 log box width/height (in stride cells), 3-4 centre
     offset within the cell. Input: float images in [0, 1], (B, 3, H, W), H and W multiples of 8.
     """
 
-    def __init__(self, widths: tuple[int, int, int] = DEFAULT_WIDTHS) -> None:
+    def __init__(self, widths: tuple[int, int, int] = DEFAULT_WIDTHS, context: int = 0) -> None:
         super().__init__()
         a, b, c = widths
         self.widths = tuple(widths)
+        self.context = int(context)
         self.stage4 = nn.Sequential(_cbr(3, a, 2), _cbr(a, b, 2), _cbr(b, b))
         self.stage8 = nn.Sequential(_cbr(b, c, 2), _cbr(c, c), _cbr(c, c))
+        if self.context:
+            self.stage16 = nn.Sequential(_cbr(c, self.context, 2), _cbr(self.context, self.context))
+            self.lateral16 = nn.Conv2d(self.context, c, 1)
         self.fuse = _cbr(b + c, b)
         self.head = nn.Conv2d(b, 5, 1)
         nn.init.constant_(self.head.bias, 0.0)
@@ -49,6 +57,9 @@ class TinyCenterNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         f4 = self.stage4(x)
         f8 = self.stage8(f4)
+        if self.context:
+            f16 = self.stage16(f8)
+            f8 = f8 + F.interpolate(self.lateral16(f16), size=f8.shape[-2:], mode="nearest")
         up = F.interpolate(f8, size=f4.shape[-2:], mode="nearest")
         return self.head(self.fuse(torch.cat([f4, up], 1)))
 
@@ -63,8 +74,9 @@ def to_tensor(batch: np.ndarray) -> torch.Tensor:
     return x.contiguous(memory_format=torch.channels_last)
 
 
-def decode(out: torch.Tensor, score_threshold: float, nms_iou: float, height: int,
-           width: int) -> list[Detections]:
+def decode(
+    out: torch.Tensor, score_threshold: float, nms_iou: float, height: int, width: int
+) -> list[Detections]:
     """Heatmap peaks (3x3 max) -> top-k boxes above the threshold -> NMS, in input pixels.
 
     Box geometry is computed for the whole batch at once; only thresholding and NMS run per image.
@@ -117,13 +129,14 @@ def load_model(path: str | os.PathLike[str] = WEIGHTS_PATH) -> TinyCenterNet:
         raise WeightsError(
             f"{p}: not a mavsim TinyCenterNet weights file (missing state_dict/widths)"
         )
-    model = TinyCenterNet(tuple(int(w) for w in blob["widths"]))
+    model = TinyCenterNet(tuple(int(w) for w in blob["widths"]), int(blob.get("context", 0)))
     try:
         model.load_state_dict(blob["state_dict"])
     except RuntimeError as exc:
         first = str(exc).splitlines()[0] if str(exc) else "shape mismatch"
         raise WeightsError(
-            f"{p}: weights do not fit TinyCenterNet{model.widths}: {first}"
+            f"{p}: weights do not fit TinyCenterNet{model.widths} (context {model.context}): "
+            f"{first}"
         ) from None
     return model.eval()
 
@@ -132,7 +145,14 @@ def save_model(model: TinyCenterNet, path: str | os.PathLike[str]) -> None:
     """Save widths and state dict (tensors only, loadable with ``weights_only=True``)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"widths": list(model.widths), "state_dict": model.state_dict()}, p)
+    torch.save(
+        {
+            "widths": list(model.widths),
+            "context": model.context,
+            "state_dict": model.state_dict(),
+        },
+        p,
+    )
 
 
 def fuse_batchnorm(model: TinyCenterNet) -> TinyCenterNet:
@@ -140,7 +160,10 @@ def fuse_batchnorm(model: TinyCenterNet) -> TinyCenterNet:
     from torch.nn.utils.fusion import fuse_conv_bn_eval
 
     fused = copy.deepcopy(model).eval()
-    for block in (*fused.stage4, *fused.stage8, fused.fuse):
+    blocks = [*fused.stage4, *fused.stage8, fused.fuse]
+    if fused.context:
+        blocks += [*fused.stage16]
+    for block in blocks:
         block[0] = fuse_conv_bn_eval(block[0], block[1])
         block[1] = nn.Identity()
     return fused

@@ -132,6 +132,26 @@ def training_stream(seed: int, views_per_scene: int = 12) -> Iterator[LabelledFr
         k += 1
 
 
+def shuffled(
+    stream: Iterator[LabelledFrame], size: int, rng: np.random.Generator
+) -> Iterator[LabelledFrame]:
+    """Decorrelate a frame stream with a shuffle buffer of ``size`` frames (0 or 1: as is).
+
+    ``training_stream`` yields the views of one scene (same fog, same pedestrians) back to back;
+    drawn through a buffer of many scenes, a batch mixes scenes and fogs (and BatchNorm sees
+    batch statistics close to the running ones). Every frame is yielded once; deterministic
+    for the generator's seed.
+    """
+    if size <= 1:
+        yield from stream
+        return
+    buf = [next(stream) for _ in range(size)]
+    for frame in stream:
+        k = int(rng.integers(size))
+        yield buf[k]
+        buf[k] = frame
+
+
 def evaluation_set(
     seeds: list[int], fog_mor_m: float | None, views: int = 10
 ) -> list[LabelledFrame]:

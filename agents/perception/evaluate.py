@@ -5,7 +5,10 @@ highest IoU >= 0.5 (true positive); a detection that instead overlaps an ignore 
 visible pedestrian, or one outside the distance band) by IoU >= 0.5 is ignored; the rest are
 false positives. For a distance band, ground truth outside the band is ignored and false
 positives are binned by the distance their box height implies (``f * 1.72 m / h``). AP@0.5 is
-COCO's 101-point interpolated precision.
+COCO's 101-point interpolated precision over the whole score range: ``evaluate_detector``
+collects detections down to ``AP_SCORE_FLOOR`` (not only those above the operating threshold,
+which would cut the precision-recall curve off at the operating recall); precision, recall, F1
+and mean IoU are reported at the operating threshold.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from agents.perception.data import LabelledFrame
 from agents.perception.detector import Detections, box_iou
 
 IOU_MATCH = 0.5
+AP_SCORE_FLOOR = 0.01  # detections down to this score enter AP (COCO keeps all, up to 100)
 MEAN_HEIGHT_M = 1.72
 BANDS_M: dict[str, tuple[float, float]] = {
     "0-30": (0.0, 30.0),
@@ -132,20 +136,29 @@ def evaluate_detector(
     batch: int = 11,
     fogs: dict[str, float | None] | None = None,
 ) -> dict:
-    """Evaluate ``detector`` per fog condition (``EVAL_FOGS``) on held-out scene seeds."""
+    """Evaluate ``detector`` per fog condition (``EVAL_FOGS``) on held-out scene seeds.
+
+    The detector runs with its score threshold lowered to ``AP_SCORE_FLOOR`` (restored after),
+    so that AP sees the whole precision-recall curve; the operating point is its own threshold.
+    """
     from agents.perception.data import EVAL_FOGS, evaluation_set
     from mavsim.scene import parse_scene
 
     focal_px = parse_scene({}).camera.focal_px
+    operating = detector.score_threshold
     report = {}
-    for name, mor in (fogs or EVAL_FOGS).items():
-        frames = evaluation_set(seeds, mor, views)
-        dets: list[Detections] = []
-        for i in range(0, len(frames), batch):
-            dets += detector.detect(np.stack([f.image for f in frames[i : i + batch]]))
-        report[name] = {
-            "fog_mor_m": mor,
-            "frames": len(frames),
-            **evaluate(frames, dets, detector.score_threshold, focal_px),
-        }
+    try:
+        detector.score_threshold = min(operating, AP_SCORE_FLOOR)
+        for name, mor in (fogs or EVAL_FOGS).items():
+            frames = evaluation_set(seeds, mor, views)
+            dets: list[Detections] = []
+            for i in range(0, len(frames), batch):
+                dets += detector.detect(np.stack([f.image for f in frames[i : i + batch]]))
+            report[name] = {
+                "fog_mor_m": mor,
+                "frames": len(frames),
+                **evaluate(frames, dets, operating, focal_px),
+            }
+    finally:
+        detector.score_threshold = operating
     return report

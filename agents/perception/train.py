@@ -9,10 +9,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from agents.perception.centernet import STRIDE, TinyCenterNet, to_tensor
-from agents.perception.data import LabelledFrame, training_stream
+from agents.perception.data import LabelledFrame, shuffled, training_stream
 
 
 @dataclass(frozen=True)
@@ -28,25 +27,52 @@ class TrainConfig:
     threads: int = 2
     size_weight: float = 2.0
     offset_weight: float = 1.0
+    giou_weight: float = 0.0
+    dense_regression: bool = False
+    widths: tuple[int, int, int] = (12, 24, 48)
+    context: int = 0
     views_per_scene: int = 12
+    shuffle_buffer: int = 384
 
 
-def targets(frames: list[LabelledFrame], flip: np.ndarray, out_h: int, out_w: int):
-    """CenterNet targets on the stride-4 grid: heatmap, heatmap weight (0 in ignore boxes),
-    centre indices, log sizes (cells) and offsets."""
+DENSE_MIN_GAUSS = 0.3  # dense box regression: cells where the pedestrian's Gaussian >= this
+
+
+def targets(
+    frames: list[LabelledFrame], flip: np.ndarray, out_h: int, out_w: int, dense: bool = False
+) -> dict[str, torch.Tensor]:
+    """CenterNet targets on the stride-4 grid.
+
+    ``heat`` (B, h, w) Gaussian peaks, ``weight`` (B, h, w) heatmap loss weight (0 in ignore
+    boxes). Box regression samples (flat cell index ``idx``, log size in cells ``size``, offset
+    of the box centre from the cell ``off``, pixel box ``box`` and sample weight ``reg_w``): the
+    centre cell of every positive, and with ``dense`` also the cells of its central region
+    (cell inside the box, own Gaussian >= ``DENSE_MIN_GAUSS``; a cell shared by two pedestrians
+    goes to the one whose Gaussian is higher there), weighted by the Gaussian and normalised to
+    sum to 1 per pedestrian (TTFNet-style). ``n_obj`` counts the pedestrians.
+    """
     b = len(frames)
     heat = np.zeros((b, out_h, out_w), np.float32)
     weight = np.ones((b, out_h, out_w), np.float32)
     ys, xs = np.mgrid[0:out_h, 0:out_w].astype(np.float32)
-    idx, size, off = [], [], []
+    idx: list[np.ndarray] = []
+    size: list[np.ndarray] = []
+    off: list[np.ndarray] = []
+    box: list[np.ndarray] = []
+    reg_w: list[np.ndarray] = []
+    n_obj = 0
     for i, f in enumerate(frames):
         width = f.image.shape[1]
+        # pixel-centre coordinates (pixel k at x = k), so a flip maps x to width - 1 - x
         for x1, y1, x2, y2 in f.ignore:
             if flip[i]:
                 x1, x2 = width - 1 - x2, width - 1 - x1
             c0, c1 = int(max(0, x1 // STRIDE)), int(min(out_w, x2 // STRIDE + 1))
             r0, r1 = int(max(0, y1 // STRIDE)), int(min(out_h, y2 // STRIDE + 1))
             weight[i, r0:r1, c0:c1] = 0.0
+        owner = np.full((out_h, out_w), -1, np.int64)
+        best = np.zeros((out_h, out_w), np.float32)
+        objs = []
         for x1, y1, x2, y2 in f.boxes:
             if flip[i]:
                 x1, x2 = width - 1 - x2, width - 1 - x1
@@ -58,21 +84,81 @@ def targets(frames: list[LabelledFrame], flip: np.ndarray, out_h: int, out_w: in
             heat[i] = np.maximum(heat[i], g)
             heat[i, gy, gx] = 1.0
             weight[i, gy, gx] = 1.0
-            idx.append(i * out_h * out_w + gy * out_w + gx)
-            size.append((math.log(w / STRIDE), math.log(h / STRIDE)))
-            off.append((cx - gx, cy - gy))
-    return (
-        torch.from_numpy(heat),
-        torch.from_numpy(weight),
-        torch.tensor(idx, dtype=torch.long),
-        torch.tensor(size, dtype=torch.float32).reshape(-1, 2),
-        torch.tensor(off, dtype=torch.float32).reshape(-1, 2),
-    )
+            k = len(objs)
+            objs.append((cx, cy, w, h))
+            if dense:
+                region = (
+                    (g >= DENSE_MIN_GAUSS)
+                    & (xs * STRIDE >= x1 - 0.5 * STRIDE)
+                    & (xs * STRIDE <= x2 + 0.5 * STRIDE)
+                    & (ys * STRIDE >= y1 - 0.5 * STRIDE)
+                    & (ys * STRIDE <= y2 + 0.5 * STRIDE)
+                )
+                region[gy, gx] = True
+                take = region & (g > best)
+                owner[take] = k
+                best[take] = g[take]
+            owner[gy, gx] = k  # a centre cell always belongs to (the last of) its pedestrian(s)
+            best[gy, gx] = 1.0
+            if not dense:
+                # centre samples only: one per pedestrian, even where two share a cell
+                idx.append(np.array([i * out_h * out_w + gy * out_w + gx]))
+                size.append(np.array([[math.log(w / STRIDE), math.log(h / STRIDE)]]))
+                off.append(np.array([[cx - gx, cy - gy]]))
+                box.append(np.array([[cx, cy, w, h]]))
+                reg_w.append(np.ones(1))
+        n_obj += len(objs)
+        if dense and objs:
+            rr, cc = np.nonzero(owner >= 0)
+            k = owner[rr, cc]
+            o = np.asarray(objs, np.float64)[k]
+            gw = best[rr, cc].astype(np.float64)
+            tot = np.bincount(k, gw, len(objs))
+            idx.append(i * out_h * out_w + rr * out_w + cc)
+            size.append(np.log(o[:, 2:4] / STRIDE))
+            off.append(np.stack([o[:, 0] - cc, o[:, 1] - rr], 1))
+            box.append(o)
+            reg_w.append(gw / tot[k])
+
+    def cat(parts: list[np.ndarray], cols: int) -> torch.Tensor:
+        if not parts:
+            return torch.zeros((0, cols) if cols else 0, dtype=torch.float32)
+        return torch.from_numpy(np.concatenate(parts).astype(np.float32))
+
+    return {
+        "heat": torch.from_numpy(heat),
+        "weight": torch.from_numpy(weight),
+        "idx": torch.from_numpy(np.concatenate(idx).astype(np.int64))
+        if idx
+        else torch.zeros(0, dtype=torch.long),
+        "size": cat(size, 2).reshape(-1, 2),
+        "off": cat(off, 2).reshape(-1, 2),
+        "box": cat(box, 4).reshape(-1, 4),  # centre x, y (cells), width, height (px)
+        "reg_w": cat(reg_w, 0).reshape(-1),
+        "n_obj": torch.tensor(float(n_obj)),
+    }
+
+
+def giou_loss(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """1 - GIoU per row for boxes given as x1, y1, x2, y2."""
+    area_p = (pred[:, 2] - pred[:, 0]) * (pred[:, 3] - pred[:, 1])
+    area_g = (gt[:, 2] - gt[:, 0]) * (gt[:, 3] - gt[:, 1])
+    iw = (torch.minimum(pred[:, 2], gt[:, 2]) - torch.maximum(pred[:, 0], gt[:, 0])).clamp(min=0)
+    ih = (torch.minimum(pred[:, 3], gt[:, 3]) - torch.maximum(pred[:, 1], gt[:, 1])).clamp(min=0)
+    inter = iw * ih
+    union = area_p + area_g - inter
+    iou = inter / union.clamp(min=1e-6)
+    ew = torch.maximum(pred[:, 2], gt[:, 2]) - torch.minimum(pred[:, 0], gt[:, 0])
+    eh = torch.maximum(pred[:, 3], gt[:, 3]) - torch.minimum(pred[:, 1], gt[:, 1])
+    enclose = (ew * eh).clamp(min=1e-6)
+    return 1.0 - (iou - (enclose - union) / enclose)
 
 
 def loss_fn(out: torch.Tensor, tgt, cfg: TrainConfig) -> tuple[torch.Tensor, dict[str, float]]:
-    """CenterNet focal loss on the heatmap plus L1 on log size and offset at the centres."""
-    heat, weight, idx, size, off = tgt
+    """CenterNet focal loss on the heatmap; L1 on log size and offset and (``giou_weight``)
+    GIoU of the decoded box at the regression samples, weighted per pedestrian."""
+    heat, weight = tgt["heat"], tgt["weight"]
+    idx, size, off, box, reg_w = tgt["idx"], tgt["size"], tgt["off"], tgt["box"], tgt["reg_w"]
     logit = out[:, 0]
     p = torch.sigmoid(logit).clamp(1e-4, 1 - 1e-4)
     pos = heat.eq(1.0).float()
@@ -81,17 +167,38 @@ def loss_fn(out: torch.Tensor, tgt, cfg: TrainConfig) -> tuple[torch.Tensor, dic
     neg_loss = -(torch.log(1 - p) * torch.pow(p, 2) * neg_w * (1 - pos) * weight).sum()
     n_pos = max(1.0, float(pos.sum()))
     focal = (pos_loss + neg_loss) / n_pos
+    zero = out.sum() * 0.0
+    l_size = l_off = l_giou = zero
     if idx.numel():
+        n_obj = max(1.0, float(tgt["n_obj"]))
         flat = out.permute(0, 2, 3, 1).reshape(-1, 5)[idx]
-        l_size = F.l1_loss(flat[:, 1:3], size)
-        l_off = F.l1_loss(flat[:, 3:5], off)
-    else:
-        l_size = l_off = out.sum() * 0.0
-    total = focal + cfg.size_weight * l_size + cfg.offset_weight * l_off
+        l_size = ((flat[:, 1:3] - size).abs().sum(1) * reg_w).sum() / (2 * n_obj)
+        l_off = ((flat[:, 3:5] - off).abs().sum(1) * reg_w).sum() / (2 * n_obj)
+        if cfg.giou_weight > 0:
+            _, h, w = logit.shape
+            cell = idx % (h * w)
+            gx, gy = (cell % w).float(), (cell // w).float()
+            pcx, pcy = (gx + flat[:, 3]) * STRIDE, (gy + flat[:, 4]) * STRIDE
+            pw = torch.exp(flat[:, 1].clamp(-3, 6)) * STRIDE
+            ph = torch.exp(flat[:, 2].clamp(-3, 6)) * STRIDE
+            pred = torch.stack([pcx - pw / 2, pcy - ph / 2, pcx + pw / 2, pcy + ph / 2], 1)
+            gcx, gcy = box[:, 0] * STRIDE, box[:, 1] * STRIDE
+            gt = torch.stack(
+                [
+                    gcx - box[:, 2] / 2,
+                    gcy - box[:, 3] / 2,
+                    gcx + box[:, 2] / 2,
+                    gcy + box[:, 3] / 2,
+                ],
+                1,
+            )
+            l_giou = (giou_loss(pred, gt) * reg_w).sum() / n_obj
+    total = focal + cfg.size_weight * l_size + cfg.offset_weight * l_off + cfg.giou_weight * l_giou
     parts = {
         "focal": float(focal.detach()),
         "size": float(l_size.detach()),
         "offset": float(l_off.detach()),
+        "giou": float(l_giou.detach()),
     }
     return total, parts
 
@@ -102,9 +209,13 @@ def train(
     """Train from scratch; deterministic for a seed on a given machine and thread count."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
-    model = TinyCenterNet().to(memory_format=torch.channels_last)
+    model = TinyCenterNet(tuple(cfg.widths), cfg.context).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    stream: Iterator[LabelledFrame] = training_stream(cfg.seed, cfg.views_per_scene)
+    stream: Iterator[LabelledFrame] = shuffled(
+        training_stream(cfg.seed, cfg.views_per_scene),
+        cfg.shuffle_buffer,
+        np.random.default_rng([cfg.seed, 17]),
+    )
     flip_rng = np.random.default_rng([cfg.seed, 13])
     start = time.perf_counter()
     history: list[dict[str, float]] = []
@@ -123,11 +234,12 @@ def train(
         x = to_tensor(imgs)
         model.train()
         out = model(x)
-        loss, parts = loss_fn(out, targets(frames, flip, out.shape[2], out.shape[3]), cfg)
+        tgt = targets(frames, flip, out.shape[2], out.shape[3], cfg.dense_regression)
+        loss, parts = loss_fn(out, tgt, cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        parts["loss"] = float(loss)
+        parts["loss"] = float(loss.detach())
         parts["lr"] = lr
         if step % 50 == 0 or step == 1:
             history.append({"step": step, **parts})
