@@ -28,6 +28,7 @@ from agents.fusion.messages import pose_from_camera_state
 from agents.perception.detector import Detections
 from agents.selection import SelectionProblem
 from agents.selection import solve as select
+from agents.selection.from_world import blur_constants
 from agents.selection.solve import SelectionResult
 from agents.selection.solve import evaluate as evaluate_selection
 from mavsim.env.roi import in_roi
@@ -225,14 +226,7 @@ class EgoAgent(AgentBehaviour):
             R=rr,
             R_eff=r_eff,
             v=speed,
-            camera={
-                "e": cam.exposure_s,
-                "r": cam.focal_length_mm * 1e-3,
-                "u": cam.pixel_size_um * 1e-6,
-                "z": cam.blur_object_distance_m,
-                "Q": cam.blur_start_px,
-                "phi": math.radians(cam.blur_angle_deg),
-            },
+            camera=blur_constants(cam),
             M=max(1, m),
             cardinality="exactly",
             objective=self.policy.objective,

@@ -7,7 +7,20 @@ import math
 import numpy as np
 
 from agents.selection.problem import DEFAULT_ROI_M, SelectionError, SelectionProblem
+from mavsim.scene.schema import Camera
 from mavsim.world import World
+
+
+def blur_constants(cam: Camera) -> dict[str, float]:
+    """The camera constants of the paper's blur term f3 (SI units: s, m, m, m, px, rad)."""
+    return {
+        "e": cam.exposure_s,
+        "r": cam.focal_length_mm * 1e-3,
+        "u": cam.pixel_size_um * 1e-6,
+        "z": cam.blur_object_distance_m,
+        "Q": cam.blur_start_px,
+        "phi": math.radians(cam.blur_angle_deg),
+    }
 
 
 def problem_from_world(
@@ -34,14 +47,7 @@ def problem_from_world(
         R=world.visual_range_m(t)[:, vol].T,
         R_eff=world.effective_visual_range_m(t)[:, vol].T,
         v=world.vehicles.speed_mps[vol],
-        camera={
-            "e": cam.exposure_s,
-            "r": cam.focal_length_mm * 1e-3,
-            "u": cam.pixel_size_um * 1e-6,
-            "z": cam.blur_object_distance_m,
-            "Q": cam.blur_start_px,
-            "phi": math.radians(cam.blur_angle_deg),
-        },
+        camera=blur_constants(cam),
         M=int(m),
         cardinality=cardinality,
         objective=objective,
