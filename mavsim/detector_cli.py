@@ -22,6 +22,7 @@ WEIGHTS_PATH = (
 )
 
 DEFAULT_EVAL_SEEDS = "0-11"
+DEFAULT_TRAIN_STEPS = 5500  # kept in step with agents.perception.train.TrainConfig.steps
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -46,11 +47,19 @@ def parse_seeds(text: str) -> list[int]:
     return sorted(seeds)
 
 
-def _detector(weights: Path, threshold: float):
+PRECISION_HELP = (
+    "auto (default: bf16 where the CPU runs it natively, else fp32), fp32, or bf16 (bfloat16 "
+    "autocast: 2-3x faster on CPUs with AMX or AVX-512 BF16, boxes differ slightly)."
+)
+
+
+def _detector(weights: Path, threshold: float, precision: str = "auto"):
     from agents.perception import TinyCenterNetDetector
 
+    if precision not in ("auto", "fp32", "bf16"):
+        raise UserError(f"--precision {precision!r}: expected auto, fp32 or bf16")
     try:
-        return TinyCenterNetDetector(weights, score_threshold=threshold)
+        return TinyCenterNetDetector(weights, score_threshold=threshold, precision=precision)
     except ValueError as exc:
         raise UserError(str(exc)) from None
 
@@ -60,7 +69,9 @@ def train_detector_command(
         Path, typer.Option(help="Weights file to write (MODEL_CARD.md goes next to it).")
     ] = WEIGHTS_PATH,
     seed: Annotated[int, typer.Option(min=0, help="Training seed.")] = 0,
-    steps: Annotated[int, typer.Option(min=1, max=1_000_000, help="Optimiser steps.")] = 3000,
+    steps: Annotated[
+        int, typer.Option(min=1, max=1_000_000, help="Optimiser steps.")
+    ] = DEFAULT_TRAIN_STEPS,
     time_budget_s: Annotated[
         float, typer.Option(min=1.0, help="Stop early after this many s (weights then differ).")
     ] = 1800.0,
@@ -77,6 +88,14 @@ def train_detector_command(
             "for the same seed and thread count.",
         ),
     ] = None,
+    fp32: Annotated[
+        bool,
+        typer.Option(
+            "--fp32",
+            help="Train in float32 (default: bfloat16 autocast where the CPU has AMX or "
+            "AVX-512 BF16, about 1.7x faster; float32 elsewhere).",
+        ),
+    ] = False,
 ) -> None:
     """Train the built-in detector from scratch on mavsim renders; evaluate; write the card."""
     from agents.perception.card import eval_table, write_model_card
@@ -89,6 +108,7 @@ def train_detector_command(
         steps=steps,
         time_budget_s=time_budget_s,
         threads=threads or max(1, min(2, os.cpu_count() or 1)),
+        bf16=not fp32,
     )
     con = Console(stderr=True)
     with Progress(
@@ -104,9 +124,17 @@ def train_detector_command(
             cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
         )
     save_model(model, out)
-    detector = _detector(out, 0.35)
+    detector = _detector(out, 0.35, "fp32")  # the card's reference numbers: fp32 everywhere
     report = evaluate_detector(detector, parse_seeds(eval_seeds), views)
-    write_model_card(out, info, report, parse_seeds(eval_seeds), views, detector.score_threshold)
+    write_model_card(
+        out,
+        info,
+        report,
+        parse_seeds(eval_seeds),
+        views,
+        detector.score_threshold,
+        detector.precision,
+    )
     con.print(eval_table(report))
     typer.echo(
         f"wrote {out}, {out.with_name('MODEL_CARD.md')} "
@@ -123,60 +151,87 @@ def eval_detector_command(
     threshold: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="Operating score threshold.")
     ] = 0.35,
+    precision: Annotated[str, typer.Option(help=PRECISION_HELP)] = "auto",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """AP@0.5, precision, recall, F1 and mean IoU by fog and distance on held-out seeds."""
     from agents.perception.card import eval_table
     from agents.perception.evaluate import evaluate_detector
 
-    report = evaluate_detector(_detector(weights, threshold), parse_seeds(seeds), views)
+    report = evaluate_detector(_detector(weights, threshold, precision), parse_seeds(seeds), views)
     if as_json:
         print(json.dumps(report))
     else:
         Console().print(eval_table(report))
 
 
-def bench_detector_command(
-    batch: Annotated[int, typer.Option(min=1, max=256, help="Batch size.")] = 11,
-    repeats: Annotated[int, typer.Option(min=1, max=10_000, help="Timed batches.")] = 30,
-    weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-) -> None:
-    """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available."""
-    import torch
-
-    from agents.perception.data import frames_for_seed
-
-    threads = os.cpu_count() or 1
-    torch.set_num_threads(threads)
-    det = _detector(weights, 0.35)
-    frames = frames_for_seed(0, 100.0, batch, False)
-    imgs = np.stack([f.image for f in frames])
+def _time_detector(det, imgs: np.ndarray, repeats: int) -> dict:
+    """Median batched frames/s (one descheduled burst does not move it), best batch, and the
+    single-image latency percentiles."""
+    batch = imgs.shape[0]
     for _ in range(3):
         det.detect(imgs)
-    t0 = time.perf_counter()
+    per_batch = []
     for _ in range(repeats):
+        t = time.perf_counter()
         det.detect(imgs)
-    batched = repeats * batch / (time.perf_counter() - t0)
+        per_batch.append(time.perf_counter() - t)
     lat = []
     for k in range(max(10, repeats)):
         t = time.perf_counter()
         det.detect(imgs[k % batch])
         lat.append(time.perf_counter() - t)
-    result = {
-        "benchmark": "detector",
-        "frames_per_s": round(batched, 1),
-        "batch": batch,
+    return {
+        "frames_per_s": round(batch / float(np.median(per_batch)), 1),
+        "frames_per_s_best": round(batch / float(np.min(per_batch)), 1),
         "latency_ms_p50": round(1e3 * float(np.percentile(lat, 50)), 2),
         "latency_ms_p99": round(1e3 * float(np.percentile(lat, 99)), 2),
+    }
+
+
+def bench_detector_command(
+    batch: Annotated[int, typer.Option(min=1, max=256, help="Batch size.")] = 11,
+    repeats: Annotated[
+        int, typer.Option(min=1, max=10_000, help="Timed batches (frames/s from the median).")
+    ] = 100,
+    weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available,
+    in fp32 and (where the CPU runs it natively, then the default) bf16."""
+    import torch
+
+    from agents.perception.centernet import bf16_supported
+    from agents.perception.data import frames_for_seed
+
+    threads = os.cpu_count() or 1
+    torch.set_num_threads(threads)
+    frames = frames_for_seed(0, 100.0, batch, False)
+    imgs = np.stack([f.image for f in frames])
+    result = {
+        "benchmark": "detector",
+        **_time_detector(_detector(weights, 0.35, "fp32"), imgs, repeats),
+        "precision": "fp32",
+        "default_precision": "bf16" if bf16_supported() else "fp32",
+        "batch": batch,
         "threads": threads,
         "resolution_px": list(imgs.shape[2:0:-1]),
+        "bf16": _time_detector(_detector(weights, 0.35, "bf16"), imgs, repeats)
+        if bf16_supported()
+        else None,
     }
     if as_json:
         print(json.dumps(result))
-    else:
-        Console().print(
-            f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] batched (batch {batch}, "
-            f"{threads} threads); single image p50 {result['latency_ms_p50']} ms, "
-            f"p99 {result['latency_ms_p99']} ms"
+        return
+    line = (
+        f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] batched (batch {batch}, "
+        f"{threads} threads, fp32); single image p50 {result['latency_ms_p50']} ms, "
+        f"p99 {result['latency_ms_p99']} ms"
+    )
+    if result["bf16"]:
+        b = result["bf16"]
+        line += (
+            f"\nbf16: {b['frames_per_s']:.0f} frames/s batched; single image p50 "
+            f"{b['latency_ms_p50']} ms"
         )
+    Console().print(line)

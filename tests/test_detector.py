@@ -36,14 +36,40 @@ def test_shipped_weights_are_small_and_load() -> None:
     assert isinstance(load_model(), TinyCenterNet)
 
 
-def test_real_model_finds_near_pedestrians(detector: TinyCenterNetDetector) -> None:
-    """The shipped (provisional) weights on held-out seeds 0-3 in clear weather: most pedestrians
-    within 30 m are found at IoU 0.5. The issue's floors (AP >= 0.85 within 60 m) are not met yet:
-    see agents/perception/weights/MODEL_CARD.md."""
-    report = evaluate_detector(detector, [0, 1, 2, 3], views=6, fogs={"clear": None})
-    near = report["clear"]["by_distance"]["0-30"]
-    assert near["n_gt"] >= 10
-    assert near["ap50"] >= 0.4, near
+@pytest.fixture(scope="module")
+def small_heldout_report(detector: TinyCenterNetDetector) -> dict:
+    """The shipped weights on a small fixed held-out set: seeds 0-5, 6 views, clear and 50 m."""
+    return evaluate_detector(
+        detector, [0, 1, 2, 3, 4, 5], views=6, fogs={"clear": None, "mor_50m": 50.0}
+    )
+
+
+def test_real_model_finds_near_pedestrians(small_heldout_report: dict) -> None:
+    """The real model in clear weather: most pedestrians within 30 m are found at IoU 0.5."""
+    near = small_heldout_report["clear"]["by_distance"]["0-30"]
+    assert near["n_gt"] >= 30
+    assert near["ap50"] >= 0.7, near
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 3's test floor: AP50 >= 0.7 within 60 m in clear weather is not reached by "
+    "the shipped weights (see agents/perception/weights/MODEL_CARD.md)",
+)
+def test_real_model_reaches_the_clear_weather_floor(small_heldout_report: dict) -> None:
+    within = small_heldout_report["clear"]["within_60m"]
+    assert within["n_gt"] >= 60
+    assert within["ap50"] >= 0.7, within
+
+
+def test_real_model_loses_pedestrians_in_50m_fog(small_heldout_report: dict) -> None:
+    """Fog takes the far pedestrians: AP over all distances is lower in 50 m fog than in clear
+    weather, and so is AP at 30-60 m (ground truth is the same people, however fogged)."""
+    clear, fog = small_heldout_report["clear"], small_heldout_report["mor_50m"]
+    assert fog["n_gt"] == clear["n_gt"]
+    assert fog["ap50"] < clear["ap50"], (fog["ap50"], clear["ap50"])
+    far_fog, far_clear = fog["by_distance"]["30-60"], clear["by_distance"]["30-60"]
+    assert far_fog["ap50"] < far_clear["ap50"] - 0.03, (far_fog, far_clear)
 
 
 def test_same_input_same_boxes(detector: TinyCenterNetDetector) -> None:
@@ -55,6 +81,28 @@ def test_same_input_same_boxes(detector: TinyCenterNetDetector) -> None:
         assert np.array_equal(x.scores, y.scores)
     single = detector.detect(imgs[0])[0]
     assert np.allclose(single.boxes_xyxy_px, a[0].boxes_xyxy_px, atol=1e-3)
+
+
+def test_outputs_do_not_depend_on_threads_or_batch(detector: TinyCenterNetDetector) -> None:
+    """Bit-identical boxes for 1 or 2 torch threads and any batch size: a distributed run (one
+    thread per worker, small batches) must give the in-process run's summary byte for byte."""
+    frames = evaluation_set([6], 80.0, views=5)
+    imgs = np.stack([f.image for f in frames])
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        ref = detector.detect(imgs)
+        torch.set_num_threads(1)
+        one = detector.detect(imgs)
+        singles = [detector.detect(im)[0] for im in imgs]
+    finally:
+        torch.set_num_threads(threads)
+    assert sum(len(d) for d in ref) > 0
+    for a, b, c in zip(ref, one, singles, strict=True):
+        assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
+        assert np.array_equal(a.scores, b.scores)
+        assert np.array_equal(a.boxes_xyxy_px, c.boxes_xyxy_px)
+        assert np.array_equal(a.scores, c.scores)
 
 
 @pytest.mark.parametrize("value", [0, 255])
@@ -175,6 +223,9 @@ def test_cli_weights_path_matches_the_package() -> None:
     from mavsim import detector_cli
 
     assert detector_cli.WEIGHTS_PATH == WEIGHTS_PATH
+    from agents.perception.train import TrainConfig
+
+    assert detector_cli.DEFAULT_TRAIN_STEPS == TrainConfig().steps
 
 
 class _LowScoreOracle(Detector):
@@ -274,17 +325,56 @@ def test_shuffle_buffer_yields_every_frame_once_deterministically() -> None:
     assert list(shuffled(iter(range(5)), 0, np.random.default_rng(0))) == list(range(5))
 
 
-def test_context_variant_saves_loads_and_fuses(tmp_path) -> None:
+@pytest.mark.parametrize("fusion", ["concat", "add"])
+def test_context_variant_saves_loads_and_fuses(tmp_path, fusion: str) -> None:
     from agents.perception.centernet import fuse_batchnorm
 
     torch.manual_seed(0)
-    model = TinyCenterNet((8, 16, 24), context=32).eval()
+    model = TinyCenterNet((8, 16, 24), context=32, fusion=fusion).eval()
     path = tmp_path / "ctx.pt"
     save_model(model, path)
     loaded = load_model(path)
-    assert loaded.context == 32 and loaded.widths == (8, 16, 24)
+    assert loaded.context == 32 and loaded.widths == (8, 16, 24) and loaded.fusion == fusion
     x = torch.rand(2, 3, 64, 96)
     with torch.no_grad():
         ref = model(x)
         assert torch.allclose(loaded(x), ref)
         assert torch.allclose(fuse_batchnorm(loaded)(x), ref, atol=1e-4)
+
+
+def test_unknown_fusion_is_a_clear_error(tmp_path) -> None:
+    with pytest.raises(ValueError, match="fusion must be one of"):
+        TinyCenterNet(fusion="sum")
+    path = tmp_path / "bad_fusion.pt"
+    save_model(TinyCenterNet((8, 16, 24)), path)
+    raw = torch.load(path, weights_only=True)
+    raw["fusion"] = "sum"
+    torch.save(raw, path)
+    with pytest.raises(WeightsError, match="unknown fusion 'sum'"):
+        load_model(path)
+
+
+def test_neighbour_cells_regress_their_pedestrian() -> None:
+    """With ``neighbours=1`` every cell next to a pedestrian's centre cell that it owns carries
+    that pedestrian's box: a heatmap peak one cell off still decodes to the right box."""
+    from agents.perception.centernet import STRIDE
+    from agents.perception.train import targets
+
+    frames = _training_frames()
+    h, w = frames[0].image.shape[:2]
+    t = targets(frames, np.zeros(len(frames), bool), h // STRIDE, w // STRIDE, True, 1)
+    plain = targets(frames, np.zeros(len(frames), bool), h // STRIDE, w // STRIDE, True, 0)
+    assert t["idx"].numel() > plain["idx"].numel()
+    cells = t["idx"] % ((h // STRIDE) * (w // STRIDE))
+    gx, gy = (cells % (w // STRIDE)).float(), (cells // (w // STRIDE)).float()
+    cx, cy = gx + t["off"][:, 0], gy + t["off"][:, 1]
+    # every sample decodes to its own pedestrian's centre and size (exactly, by construction)
+    assert torch.allclose(cx, t["box"][:, 0], atol=1e-4)
+    assert torch.allclose(cy, t["box"][:, 1], atol=1e-4)
+    assert torch.allclose(torch.exp(t["size"]) * STRIDE, t["box"][:, 2:4], rtol=1e-4)
+    # and the centre cells' neighbours are among the samples
+    off_centre = (t["off"][:, 0] < 0) | (t["off"][:, 0] >= 1) | (t["off"][:, 1] < 0)
+    assert off_centre.sum() > t["n_obj"]
+    # weights sum to one per pedestrian (one that lost every cell to a neighbour has none)
+    total = float(t["reg_w"].sum())
+    assert 0.95 * float(t["n_obj"]) <= total <= float(t["n_obj"]) + 1e-3

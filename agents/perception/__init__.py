@@ -1,6 +1,11 @@
 """Pedestrian detection: the interface, the built-in TinyCenterNet, an external adapter."""
 
-from agents.perception.centernet import WEIGHTS_PATH, TinyCenterNetDetector, WeightsError
+from agents.perception.centernet import (
+    WEIGHTS_PATH,
+    TinyCenterNetDetector,
+    TinyCenterNetFp32Detector,
+    WeightsError,
+)
 from agents.perception.detector import Detections, Detector, DetectorInputError
 from agents.perception.external import ExternalDetectorError, UltralyticsDetector
 
@@ -11,6 +16,7 @@ __all__ = [
     "DetectorInputError",
     "ExternalDetectorError",
     "TinyCenterNetDetector",
+    "TinyCenterNetFp32Detector",
     "UltralyticsDetector",
     "WeightsError",
 ]

@@ -12,6 +12,7 @@ from agents.perception.data import (
     TRAIN_SEED_BASE,
     VISIBLE_MIN,
 )
+from agents.perception.train import TrainConfig
 
 
 def eval_table(report: dict) -> str:
@@ -39,18 +40,29 @@ def eval_table(report: dict) -> str:
 
 
 def write_model_card(
-    path: Path, train_info: dict, report: dict, eval_seeds: list[int], views: int, threshold: float
+    path: Path,
+    train_info: dict,
+    report: dict,
+    eval_seeds: list[int],
+    views: int,
+    threshold: float,
+    inference: str = "fp32",
 ) -> None:
     """Write MODEL_CARD.md and the raw numbers (JSON) next to the weights."""
     cfg = train_info["config"]
     widths = "/".join(str(w) for w in cfg.get("widths", (12, 24, 48)))
     context = int(cfg.get("context", 0))
+    fused = (
+        "the stride-8 features projected (1x1) and added into stride 4, one 3x3 conv"
+        if cfg.get("fusion", "concat") == "add"
+        else "stride 8 upsampled and concatenated with stride 4, one 3x3 conv"
+    )
     arch = (
         f"a three-scale conv backbone (strides 4, 8 and 16, widths {widths}/{context}, "
-        "BatchNorm + ReLU), the stride-16 context added into stride 8, fused at stride 4"
+        f"BatchNorm + ReLU), the stride-16 context added into stride 8; {fused}"
         if context
-        else f"a two-scale conv backbone (strides 4 and 8, widths {widths}, BatchNorm + ReLU), "
-        "fused at stride 4"
+        else f"a two-scale conv backbone (strides 4 and 8, widths {widths}, BatchNorm + ReLU); "
+        f"{fused}"
     )
     reg = "L1 log size / offset"
     if cfg.get("dense_regression"):
@@ -58,27 +70,39 @@ def write_model_card(
             " at every cell of each pedestrian's central region (Gaussian-weighted, "
             "normalised per pedestrian)"
         )
+        if cfg.get("dense_neighbours", 0):
+            reg += f" and the cells within {cfg['dense_neighbours']} of its centre cell"
     else:
         reg += " at the centre cells"
     loss = f"{cfg['size_weight']} x L1 log size + {cfg['offset_weight']} x L1 offset"
     if cfg.get("giou_weight", 0.0):
         loss += f" + {cfg['giou_weight']} x GIoU of the decoded box"
+    default = TrainConfig()
     command = f"mavsim train-detector --seed {cfg['seed']} --out {path.name}"
-    if cfg.get("steps", 3000) != 3000:
+    if cfg.get("steps", default.steps) != default.steps:
         command += f" --steps {cfg['steps']}"
     command += f" --threads {cfg['threads']}"
+    if not cfg.get("bf16", False):
+        command += " --fp32"
+    precision = (
+        "bfloat16 autocast (AMX / AVX-512 BF16; weights and loss in float32)"
+        if train_info.get("bf16")
+        else "float32"
+    )
     shuffle = (
         f", drawn through a shuffle buffer of {cfg['shuffle_buffer']} frames (a batch mixes "
         "scenes and fogs)"
         if cfg.get("shuffle_buffer", 0) > 1
         else ""
     )
-    fogs = ", ".join("clear" if f is None else f"{f:g} m" for f in TRAIN_FOGS)
+    fogs = ", ".join("clear" if f is None else f"{f:g} m" for f in cfg.get("fogs", TRAIN_FOGS))
     text = f"""# TinyCenterNet pedestrian detector (mavsim)
 
 Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Regenerate with
 `{command}`
-(bit-identical for the same seed and thread count on the same machine).
+(bit-identical for the same seed, thread count and precision on the same machine; the
+`--time-budget-s` cut-off, 1800 s by default, stops a slower machine early: the steps done are
+below).
 
 ## Model
 CenterNet-style, from scratch: {arch};
@@ -98,11 +122,12 @@ visible fraction >= {VISIBLE_MIN}, at least {TRAIN_MIN_HEIGHT_PX:g} px tall and 
 ## Training
 AdamW, lr {cfg["lr"]} cosine, weight decay {cfg["weight_decay"]}, batch {cfg["batch"]},
 {train_info["steps_done"]} steps ({train_info["frames_seen"]} frames) in {train_info["train_s"]} s
-on {cfg["threads"]} CPU thread(s); CenterNet focal loss + {loss};
+on {cfg["threads"]} CPU thread(s), {precision}; CenterNet focal loss + {loss};
 {reg}. Seed {cfg["seed"]}.
 
 ## Evaluation
-Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition.
+Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition;
+inference in {inference} (`mavsim eval-detector --precision fp32|bf16` gives the other).
 Ground truth: pedestrians with visible fraction >= {VISIBLE_MIN} inside the image (however far
 or fogged); COCO 101-point AP at IoU 0.5 over all detections scoring >= 0.01; precision /
 recall / F1 / mean IoU at the operating threshold {threshold}.
@@ -112,7 +137,11 @@ recall / F1 / mean IoU at the operating threshold {threshold}.
     path.with_name("MODEL_CARD.md").write_text(text)
     path.with_name(path.stem + "_eval.json").write_text(
         json.dumps(
-            {"train": {k: v for k, v in train_info.items() if k != "history"}, "eval": report},
+            {
+                "train": {k: v for k, v in train_info.items() if k != "history"},
+                "eval_precision": inference,
+                "eval": report,
+            },
             indent=1,
         )
     )

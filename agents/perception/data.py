@@ -120,12 +120,15 @@ def frames_for_seed(
     ]
 
 
-def training_stream(seed: int, views_per_scene: int = 12) -> Iterator[LabelledFrame]:
-    """Endless training frames: scene k uses seed TRAIN_SEED_BASE + seed * 1_000_003 + k."""
+def training_stream(
+    seed: int, views_per_scene: int = 12, fogs: tuple[float | None, ...] = TRAIN_FOGS
+) -> Iterator[LabelledFrame]:
+    """Endless training frames: scene k uses seed TRAIN_SEED_BASE + seed * 1_000_003 + k, its
+    fog drawn uniformly from ``fogs`` (optical range in m, None: clear)."""
     rng = np.random.default_rng([seed, 11])
     k = 0
     while True:
-        fog = TRAIN_FOGS[int(rng.integers(len(TRAIN_FOGS)))]
+        fog = fogs[int(rng.integers(len(fogs)))]
         yield from frames_for_seed(
             TRAIN_SEED_BASE + seed * 1_000_003 + k, fog, views_per_scene, True
         )

@@ -10,8 +10,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from agents.perception.centernet import STRIDE, TinyCenterNet, to_tensor
-from agents.perception.data import LabelledFrame, shuffled, training_stream
+from agents.perception.centernet import STRIDE, TinyCenterNet, bf16_supported, to_tensor
+from agents.perception.data import TRAIN_FOGS, LabelledFrame, shuffled, training_stream
 
 
 @dataclass(frozen=True)
@@ -19,7 +19,7 @@ class TrainConfig:
     """Training settings (recorded in the model card)."""
 
     seed: int = 0
-    steps: int = 3000
+    steps: int = 5500
     batch: int = 32
     lr: float = 3e-3
     weight_decay: float = 1e-4
@@ -28,18 +28,27 @@ class TrainConfig:
     size_weight: float = 2.0
     offset_weight: float = 1.0
     giou_weight: float = 0.0
-    dense_regression: bool = False
-    widths: tuple[int, int, int] = (12, 24, 48)
-    context: int = 0
+    dense_regression: bool = True
+    dense_neighbours: int = 0
+    widths: tuple[int, int, int] = (16, 32, 64)
+    context: int = 64
+    fusion: str = "add"
+    bf16: bool = True
     views_per_scene: int = 12
     shuffle_buffer: int = 384
+    fogs: tuple[float | None, ...] = TRAIN_FOGS
 
 
 DENSE_MIN_GAUSS = 0.3  # dense box regression: cells where the pedestrian's Gaussian >= this
 
 
 def targets(
-    frames: list[LabelledFrame], flip: np.ndarray, out_h: int, out_w: int, dense: bool = False
+    frames: list[LabelledFrame],
+    flip: np.ndarray,
+    out_h: int,
+    out_w: int,
+    dense: bool = False,
+    neighbours: int = 0,
 ) -> dict[str, torch.Tensor]:
     """CenterNet targets on the stride-4 grid.
 
@@ -94,6 +103,12 @@ def targets(
                     & (ys * STRIDE >= y1 - 0.5 * STRIDE)
                     & (ys * STRIDE <= y2 + 0.5 * STRIDE)
                 )
+                if neighbours:
+                    # the cells around the centre too: a peak one cell off (frequent for
+                    # pedestrians a few px wide) must still regress its pedestrian's box
+                    near = (np.abs(xs - gx) <= neighbours) & (np.abs(ys - gy) <= neighbours)
+                    g = np.where(near, np.maximum(g, DENSE_MIN_GAUSS), g)
+                    region |= near
                 region[gy, gx] = True
                 take = region & (g > best)
                 owner[take] = k
@@ -209,10 +224,13 @@ def train(
     """Train from scratch; deterministic for a seed on a given machine and thread count."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
-    model = TinyCenterNet(tuple(cfg.widths), cfg.context).to(memory_format=torch.channels_last)
+    model = TinyCenterNet(tuple(cfg.widths), cfg.context, cfg.fusion).to(
+        memory_format=torch.channels_last
+    )
+    use_bf16 = cfg.bf16 and bf16_supported()
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     stream: Iterator[LabelledFrame] = shuffled(
-        training_stream(cfg.seed, cfg.views_per_scene),
+        training_stream(cfg.seed, cfg.views_per_scene, tuple(cfg.fogs)),
         cfg.shuffle_buffer,
         np.random.default_rng([cfg.seed, 17]),
     )
@@ -233,8 +251,12 @@ def train(
         )
         x = to_tensor(imgs)
         model.train()
-        out = model(x)
-        tgt = targets(frames, flip, out.shape[2], out.shape[3], cfg.dense_regression)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=use_bf16):
+            out = model(x)
+        out = out.float()
+        tgt = targets(
+            frames, flip, out.shape[2], out.shape[3], cfg.dense_regression, cfg.dense_neighbours
+        )
         loss, parts = loss_fn(out, tgt, cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -251,6 +273,7 @@ def train(
     info = {
         "config": asdict(cfg),
         "steps_done": step,
+        "bf16": use_bf16,
         "frames_seen": frames_seen,
         "train_s": round(time.perf_counter() - start, 1),
         "history": history,
