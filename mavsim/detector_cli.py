@@ -22,7 +22,10 @@ WEIGHTS_PATH = (
 )
 
 DEFAULT_EVAL_SEEDS = "0-11"
-DEFAULT_TRAIN_STEPS = 5500  # kept in step with agents.perception.train.TrainConfig.steps
+# kept in step with agents.perception.train.TrainConfig.steps and
+# agents.perception.centernet.OPERATING_THRESHOLD (tests/test_detector.py checks):
+DEFAULT_TRAIN_STEPS = 5500
+OPERATING_THRESHOLD = 0.5
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -124,7 +127,9 @@ def train_detector_command(
             cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
         )
     save_model(model, out)
-    detector = _detector(out, 0.35, "fp32")  # the card's reference numbers: fp32 everywhere
+    detector = _detector(
+        out, OPERATING_THRESHOLD, "fp32"
+    )  # the card's reference numbers: fp32 everywhere
     report = evaluate_detector(detector, parse_seeds(eval_seeds), views)
     write_model_card(
         out,
@@ -150,7 +155,7 @@ def eval_detector_command(
     weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
     threshold: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="Operating score threshold.")
-    ] = 0.35,
+    ] = OPERATING_THRESHOLD,
     precision: Annotated[str, typer.Option(help=PRECISION_HELP)] = "auto",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
@@ -210,13 +215,13 @@ def bench_detector_command(
     imgs = np.stack([f.image for f in frames])
     result = {
         "benchmark": "detector",
-        **_time_detector(_detector(weights, 0.35, "fp32"), imgs, repeats),
+        **_time_detector(_detector(weights, OPERATING_THRESHOLD, "fp32"), imgs, repeats),
         "precision": "fp32",
         "default_precision": "bf16" if bf16_supported() else "fp32",
         "batch": batch,
         "threads": threads,
         "resolution_px": list(imgs.shape[2:0:-1]),
-        "bf16": _time_detector(_detector(weights, 0.35, "bf16"), imgs, repeats)
+        "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, repeats)
         if bf16_supported()
         else None,
     }

@@ -106,8 +106,10 @@ below).
 
 ## Model
 CenterNet-style, from scratch: {arch};
-one head with a pedestrian heatmap, log box size and centre offset. Decoding: 3x3 peak
-picking, top 64, score threshold {threshold}, NMS IoU 0.5.
+one head with a pedestrian heatmap, log box size and centre offset. Decoding: every heatmap
+cell a candidate (no 3x3 peak picking: it drops people standing side by side), top 128 per
+image, box NMS IoU 0.5, operating score threshold {threshold} (chosen for F1 within 60 m on
+validation seeds 100-111, not the evaluation seeds).
 
 ## Data recipe
 Online renders of random `foggy_highway` variants (road straight / curved / winding, 2-4

@@ -15,7 +15,9 @@ from agents.perception.detector import Detections, Detector, nms_xyxy
 
 STRIDE = 4
 DEFAULT_WIDTHS = (12, 24, 48)
-TOP_K = 64
+TOP_K = 128  # candidate cells per image (before NMS)
+PEAK_WINDOW = 1  # heatmap peak picking window in cells (1: none, box NMS only)
+OPERATING_THRESHOLD = 0.5  # chosen for F1 within 60 m on validation seeds 100-111 (not 0-11)
 FUSIONS = ("concat", "add")
 WEIGHTS_PATH = Path(__file__).resolve().parent / "weights" / "tiny_centernet.pt"
 
@@ -91,14 +93,27 @@ def to_tensor(batch: np.ndarray) -> torch.Tensor:
 
 
 def decode(
-    out: torch.Tensor, score_threshold: float, nms_iou: float, height: int, width: int
+    out: torch.Tensor,
+    score_threshold: float,
+    nms_iou: float,
+    height: int,
+    width: int,
+    peak_window: int = PEAK_WINDOW,
 ) -> list[Detections]:
-    """Heatmap peaks (3x3 max) -> top-k boxes above the threshold -> NMS, in input pixels.
+    """Heatmap cells -> top-k boxes above the threshold -> box NMS, in input pixels.
 
+    With ``peak_window`` 1 (the default) every cell is a candidate and box NMS alone removes
+    duplicates; CenterNet's 3x3 peak picking (``peak_window=3``) also removes a pedestrian whose
+    centre cell touches a higher-scoring neighbour's, which at stride 4 is most of a group of
+    people 30-60 m away (AP50 within 60 m 0.63 instead of 0.72 on the validation seeds).
     Box geometry is computed for the whole batch at once; only thresholding and NMS run per image.
     """
     heat = torch.sigmoid(out[:, 0])
-    peaks = heat * (F.max_pool2d(heat[:, None], 3, 1, 1)[:, 0] == heat)
+    if peak_window > 1:
+        pad = peak_window // 2
+        peaks = heat * (F.max_pool2d(heat[:, None], peak_window, 1, pad)[:, 0] == heat)
+    else:
+        peaks = heat
     b, hh, ww = peaks.shape
     k = min(TOP_K, hh * ww)
     scores, idx = peaks.reshape(b, -1).topk(k)
@@ -219,7 +234,7 @@ class TinyCenterNetDetector(Detector):
     def __init__(
         self,
         weights: str | os.PathLike[str] = WEIGHTS_PATH,
-        score_threshold: float = 0.35,
+        score_threshold: float = OPERATING_THRESHOLD,
         nms_iou: float = 0.5,
         threads: int | None = None,
         precision: str = "auto",
@@ -252,7 +267,7 @@ class TinyCenterNetFp32Detector(TinyCenterNetDetector):
     def __init__(
         self,
         weights: str | os.PathLike[str] = WEIGHTS_PATH,
-        score_threshold: float = 0.35,
+        score_threshold: float = OPERATING_THRESHOLD,
         nms_iou: float = 0.5,
         threads: int | None = None,
     ) -> None:
