@@ -378,3 +378,20 @@ def test_neighbour_cells_regress_their_pedestrian() -> None:
     # weights sum to one per pedestrian (one that lost every cell to a neighbour has none)
     total = float(t["reg_w"].sum())
     assert 0.95 * float(t["n_obj"]) <= total <= float(t["n_obj"]) + 1e-3
+
+
+def test_no_ground_truth_gives_null_not_nan() -> None:
+    """A set without pedestrians: AP and recall are undefined (JSON null), the table shows '-'."""
+    from agents.perception.card import eval_table
+
+    frame = LabelledFrame(
+        np.zeros((192, 320, 3), np.uint8),
+        np.zeros((0, 4), np.float32),
+        np.zeros(0),
+        np.zeros((0, 4), np.float32),
+        None,
+    )
+    report = evaluate([frame], [Detections.empty()], 0.5, 277.0)
+    assert report["ap50"] is None and report["recall"] is None
+    assert "NaN" not in json.dumps(report)
+    assert "| - |" in eval_table({"clear": report})

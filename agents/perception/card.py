@@ -15,6 +15,10 @@ from agents.perception.data import (
 from agents.perception.train import TrainConfig
 
 
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
 def eval_table(report: dict) -> str:
     """Markdown table: AP@0.5 overall / within 60 m / per band, precision, recall, F1, IoU."""
     bands = list(next(iter(report.values()))["by_distance"])
@@ -26,13 +30,13 @@ def eval_table(report: dict) -> str:
     sep = "|" + "---|" * (8 + len(bands))
     rows = [head, sep]
     for name, r in report.items():
-        cells = [name, f"{r['ap50']:.3f}", f"{r['within_60m']['ap50']:.3f}"]
-        cells += [f"{r['by_distance'][b]['ap50']:.3f}" for b in bands]
+        cells = [name, _num(r["ap50"]), _num(r["within_60m"]["ap50"])]
+        cells += [_num(r["by_distance"][b]["ap50"]) for b in bands]
         cells += [
-            f"{r['precision']:.3f}",
-            f"{r['recall']:.3f}",
-            f"{r['f1']:.3f}",
-            f"{r['mean_iou']:.3f}",
+            _num(r["precision"]),
+            _num(r["recall"]),
+            _num(r["f1"]),
+            _num(r["mean_iou"]),
             str(r["n_gt"]),
         ]
         rows.append("| " + " | ".join(cells) + " |")

@@ -80,7 +80,7 @@ def _summarise(t: _Tally, threshold: float) -> dict[str, float | int]:
     tp_c = np.cumsum(tp[order])
     fp_c = np.cumsum(~tp[order])
     if t.n_gt == 0:
-        ap = float("nan")
+        ap = None  # undefined without ground truth (JSON null, never NaN)
     else:
         recall = tp_c / t.n_gt
         precision = tp_c / np.maximum(tp_c + fp_c, 1)
@@ -93,17 +93,17 @@ def _summarise(t: _Tally, threshold: float) -> dict[str, float | int]:
     op = scores >= threshold
     n_tp, n_fp = int(tp[op].sum()), int((~tp[op]).sum())
     precision_op = n_tp / max(n_tp + n_fp, 1)
-    recall_op = n_tp / t.n_gt if t.n_gt else float("nan")
+    recall_op = n_tp / t.n_gt if t.n_gt else None
     f1 = (
         2 * precision_op * recall_op / (precision_op + recall_op)
-        if t.n_gt and (precision_op + recall_op) > 0
+        if recall_op is not None and (precision_op + recall_op) > 0
         else 0.0
     )
     mean_iou = float(ious[op & tp].mean()) if (op & tp).any() else 0.0
     return {
-        "ap50": round(ap, 4),
+        "ap50": None if ap is None else round(ap, 4),
         "precision": round(precision_op, 4),
-        "recall": round(recall_op, 4),
+        "recall": None if recall_op is None else round(recall_op, 4),
         "f1": round(f1, 4),
         "mean_iou": round(mean_iou, 4),
         "n_gt": t.n_gt,
