@@ -395,3 +395,13 @@ def test_no_ground_truth_gives_null_not_nan() -> None:
     assert report["ap50"] is None and report["recall"] is None
     assert "NaN" not in json.dumps(report)
     assert "| - |" in eval_table({"clear": report})
+
+
+def test_precision_choice() -> None:
+    from agents.perception import TinyCenterNetFp32Detector
+    from agents.perception.centernet import bf16_supported
+
+    assert TinyCenterNetFp32Detector().precision == "fp32"
+    assert TinyCenterNetDetector().precision == ("bf16" if bf16_supported() else "fp32")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        TinyCenterNetDetector(precision="fp16")

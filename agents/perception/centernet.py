@@ -225,11 +225,14 @@ class TinyCenterNetDetector(Detector):
         score_threshold: operating threshold on scores.
         nms_iou: NMS IoU.
         threads: torch threads to set before each batch (None: leave as is).
-        precision: ``"auto"`` (default: bf16 where the CPU runs it natively, else fp32),
-            ``"fp32"`` or ``"bf16"`` (bfloat16 autocast: about 2-3x faster on CPUs with AMX /
-            AVX-512 BF16, AP within 0.005 of fp32 on the held-out set; boxes differ slightly
-            from fp32, so the same seed gives the same result on one kind of CPU).
+        precision: ``"auto"`` (bf16 where the CPU runs it natively, else fp32), ``"fp32"``
+            or ``"bf16"`` (bfloat16 autocast: about 2-3x faster on CPUs with AMX / AVX-512
+            BF16, AP within 0.01 of fp32 on the held-out set; boxes differ slightly from fp32,
+            so the same seed gives the same result on one kind of CPU). None: the class's
+            ``default_precision`` (``"auto"``).
     """
+
+    default_precision = "auto"
 
     def __init__(
         self,
@@ -237,9 +240,10 @@ class TinyCenterNetDetector(Detector):
         score_threshold: float = OPERATING_THRESHOLD,
         nms_iou: float = 0.5,
         threads: int | None = None,
-        precision: str = "auto",
+        precision: str | None = None,
     ) -> None:
         super().__init__(score_threshold, nms_iou)
+        precision = precision or self.default_precision
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.model = fuse_batchnorm(load_model(weights)).to(memory_format=torch.channels_last)
@@ -264,11 +268,4 @@ class TinyCenterNetFp32Detector(TinyCenterNetDetector):
     """``TinyCenterNetDetector`` in float32 on every CPU (name it in a scene's
     ``agents.detector`` for results that do not depend on the CPU's bfloat16 support)."""
 
-    def __init__(
-        self,
-        weights: str | os.PathLike[str] = WEIGHTS_PATH,
-        score_threshold: float = OPERATING_THRESHOLD,
-        nms_iou: float = 0.5,
-        threads: int | None = None,
-    ) -> None:
-        super().__init__(weights, score_threshold, nms_iou, threads, precision="fp32")
+    default_precision = "fp32"
