@@ -42,6 +42,20 @@ def random_problem(
     )
 
 
+def sweep_problem(
+    geo: np.random.Generator, m: int, w_t: int, p_t_mw: float, combination: str, objective: str
+) -> AllocationProblem:
+    """A sweep point: ``m`` helpers 10-400 m from the ego, ``w_t`` blocks, ``p_t_mw`` mW."""
+    return AllocationProblem.create(
+        distances_m=geo.uniform(10.0, 400.0, m),
+        P_T_mw=p_t_mw,
+        w_T=w_t,
+        w_min=1,
+        channel={"combination": combination},
+        objective=objective,
+    )
+
+
 def allocation_sweep(
     name: str, values: list[Any], build, reps: int, seed: int, metrics: tuple[str, ...]
 ) -> list[dict[str, Any]]:
@@ -78,14 +92,7 @@ def run_allocation_benchmark(
     solve(warm, "paper")  # load the numba kernel before timing
 
     def base(geo: np.random.Generator, m: int, wt: int, pt: float) -> AllocationProblem:
-        return AllocationProblem.create(
-            distances_m=geo.uniform(10.0, 400.0, m),
-            P_T_mw=pt,
-            w_T=wt,
-            w_min=1,
-            channel={"combination": combination},
-            objective=objective,
-        )
+        return sweep_problem(geo, m, wt, pt, combination, objective)
 
     sweeps = [
         *allocation_sweep(

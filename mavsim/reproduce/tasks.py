@@ -226,20 +226,19 @@ def _solvers(task: dict[str, Any]) -> dict[str, Any]:
 def _allocation(task: dict[str, Any]) -> dict[str, Any]:
     """``mavsim bench allocation``'s three sweeps for one helper draw (one seed)."""
     from agents.allocation import AllocationProblem
-    from mavsim.bench_allocation import SWEEP_M, SWEEP_PT_MW, SWEEP_WT, allocation_sweep
+    from mavsim.bench_allocation import (
+        SWEEP_M,
+        SWEEP_PT_MW,
+        SWEEP_WT,
+        allocation_sweep,
+        sweep_problem,
+    )
 
     comb = task["combination"]
     seed = int_seed("allocation", task["seed"])
 
     def base(geo: np.random.Generator, m: int, wt: int, pt_mw: float) -> AllocationProblem:
-        return AllocationProblem.create(
-            distances_m=geo.uniform(10.0, 400.0, m),
-            P_T_mw=pt_mw,
-            w_T=wt,
-            w_min=1,
-            channel={"combination": comb},
-            objective="sum",
-        )
+        return sweep_problem(geo, m, wt, pt_mw, comb, "sum")
 
     metrics = ("throughput", "energy")
     sweeps = {
