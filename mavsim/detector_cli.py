@@ -221,6 +221,10 @@ def bench_detector_command(
         "batch": batch,
         "threads": threads,
         "resolution_px": list(imgs.shape[2:0:-1]),
+        "cpu": {
+            "capability": torch.backends.cpu.get_cpu_capability(),
+            "native_bf16": bf16_supported(),
+        },
         "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, repeats)
         if bf16_supported()
         else None,
@@ -239,4 +243,6 @@ def bench_detector_command(
             f"\nbf16: {b['frames_per_s']:.0f} frames/s batched; single image p50 "
             f"{b['latency_ms_p50']} ms"
         )
+    else:
+        line += "\nbf16: not run (this CPU has neither AMX nor AVX512_BF16: fp32 is the default)"
     Console().print(line)

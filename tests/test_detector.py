@@ -405,3 +405,21 @@ def test_precision_choice() -> None:
     assert TinyCenterNetDetector().precision == ("bf16" if bf16_supported() else "fp32")
     with pytest.raises(ValueError, match="precision must be one of"):
         TinyCenterNetDetector(precision="fp16")
+
+
+@pytest.mark.parametrize(
+    "amx,avx512_bf16,native", [(False, False, False), (True, False, True), (False, True, True)]
+)
+def test_bf16_needs_native_support(monkeypatch, amx: bool, avx512_bf16: bool, native: bool) -> None:
+    """oneDNN reports bf16 on plain AVX-512 too, where it is emulated and ~2x slower than fp32:
+    "auto" must pick bf16 only with AMX or AVX512_BF16."""
+    import torch
+
+    from agents.perception.centernet import bf16_supported
+
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True)
+    assert bf16_supported() is native
+    expected = "bf16" if native else "fp32"
+    assert TinyCenterNetDetector().precision == expected

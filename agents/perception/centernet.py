@@ -210,9 +210,16 @@ PRECISIONS = ("auto", "fp32", "bf16")
 
 
 def bf16_supported() -> bool:
-    """Whether this CPU runs bfloat16 convolutions natively (oneDNN: AVX-512 BF16 or AMX)."""
+    """Whether this CPU runs bfloat16 convolutions natively (AMX or AVX-512 BF16).
+
+    oneDNN also accepts plain AVX-512 (``torch.ops.mkldnn._is_mkldnn_bf16_supported()`` is
+    true there) but emulates bf16 with fp32 arithmetic: on such a CPU (a 2-core Xeon with
+    AVX-512 and neither AMX nor AVX512_BF16) bf16 inference ran at 58 frames/s against 120 in
+    fp32, and a training step took 1.4 s against 0.65 s.
+    """
     try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        native = torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+        return bool(native and torch.ops.mkldnn._is_mkldnn_bf16_supported())
     except (AttributeError, RuntimeError):
         return False
 
