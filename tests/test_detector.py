@@ -423,3 +423,25 @@ def test_bf16_needs_native_support(monkeypatch, amx: bool, avx512_bf16: bool, na
     assert bf16_supported() is native
     expected = "bf16" if native else "fp32"
     assert TinyCenterNetDetector().precision == expected
+
+
+def test_nms_matches_the_textbook_loop() -> None:
+    """``nms_xyxy`` (one IoU matrix, one pass) keeps exactly what the greedy loop keeps."""
+    from agents.perception.detector import box_iou, nms_xyxy
+
+    def textbook(boxes: np.ndarray, scores: np.ndarray, thr: float) -> list[int]:
+        order, keep = np.argsort(-scores, kind="stable"), []
+        while order.size:
+            keep.append(int(order[0]))
+            rest = order[1:]
+            order = rest[box_iou(boxes[order[:1]], boxes[rest])[0] <= thr] if rest.size else rest
+        return keep
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        n = int(rng.integers(0, 80))
+        xy = rng.uniform(0, 60, (n, 2))
+        boxes = np.concatenate([xy, xy + rng.uniform(0.5, 25, (n, 2))], 1)
+        scores = rng.random(n).round(2)  # ties too
+        thr = float(rng.uniform(0.1, 0.9))
+        assert nms_xyxy(boxes, scores, thr).tolist() == textbook(boxes, scores, thr)

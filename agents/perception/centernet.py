@@ -73,7 +73,13 @@ class TinyCenterNet(nn.Module):
         f4 = self.stage4(x)
         f8 = self.stage8(f4)
         if self.context:
-            f16 = self.stage16(f8)
+            if f8.shape[0] == 1 and not self.training:
+                # one 12 x 20 map is small enough for oneDNN (AVX-512, fp32) to pick another
+                # kernel, 2e-6 off the batched result: run it as a batch of two, so that boxes
+                # do not depend on the batch size (distributed == in-process)
+                f16 = self.stage16(f8.expand(2, -1, -1, -1))[:1]
+            else:
+                f16 = self.stage16(f8)
             f8 = f8 + F.interpolate(self.lateral16(f16), size=f8.shape[-2:], mode="nearest")
         if self.fusion == "concat":
             up = F.interpolate(f8, size=f4.shape[-2:], mode="nearest")

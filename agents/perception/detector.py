@@ -65,18 +65,25 @@ def as_batch(images: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
 
 
 def nms_xyxy(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
-    """Greedy non-maximum suppression; returns kept indices, highest score first."""
+    """Greedy non-maximum suppression; returns kept indices, highest score first.
+
+    One IoU matrix for all boxes, then a pass in score order (a box suppresses the later boxes
+    it overlaps by more than ``iou_threshold``): the same result as the textbook loop, without
+    an IoU call per kept box.
+    """
     order = np.argsort(-scores, kind="stable")
+    n = order.size
+    if n <= 1:
+        return order.astype(np.int64)
+    b = np.asarray(boxes, np.float64)[order]
+    over = box_iou(b, b) > iou_threshold
+    alive = np.ones(n, bool)
     keep: list[int] = []
-    while order.size:
-        i = int(order[0])
-        keep.append(i)
-        if order.size == 1:
-            break
-        rest = order[1:]
-        iou = box_iou(boxes[i : i + 1], boxes[rest])[0]
-        order = rest[iou <= iou_threshold]
-    return np.asarray(keep, np.int64)
+    for k in range(n):
+        if alive[k]:
+            keep.append(k)
+            alive[k + 1 :] &= ~over[k, k + 1 :]
+    return order[keep].astype(np.int64)
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
