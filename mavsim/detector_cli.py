@@ -170,6 +170,13 @@ def eval_detector_command(
         Console().print(eval_table(report))
 
 
+def _unsplit(weights: Path):
+    """The fp32 detector with the batch in one call (intra-op threads only), for comparison."""
+    det = _detector(weights, OPERATING_THRESHOLD, "fp32")
+    det.split_batch = False
+    return det
+
+
 def _time_detector(det, imgs: np.ndarray, repeats: int) -> dict:
     """Median batched frames/s (one descheduled burst does not move it), best batch, and the
     single-image latency percentiles."""
@@ -225,6 +232,7 @@ def bench_detector_command(
             "capability": torch.backends.cpu.get_cpu_capability(),
             "native_bf16": bf16_supported(),
         },
+        "fp32_intra_op": _time_detector(_unsplit(weights), imgs, repeats)["frames_per_s"],
         "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, repeats)
         if bf16_supported()
         else None,
@@ -235,7 +243,8 @@ def bench_detector_command(
     line = (
         f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] batched (batch {batch}, "
         f"{threads} threads, fp32); single image p50 {result['latency_ms_p50']} ms, "
-        f"p99 {result['latency_ms_p99']} ms"
+        f"p99 {result['latency_ms_p99']} ms (the batch split over threads; "
+        f"{result['fp32_intra_op']:.0f} frames/s in one call with intra-op threads)"
     )
     if result["bf16"]:
         b = result["bf16"]

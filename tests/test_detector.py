@@ -445,3 +445,21 @@ def test_nms_matches_the_textbook_loop() -> None:
         scores = rng.random(n).round(2)  # ties too
         thr = float(rng.uniform(0.1, 0.9))
         assert nms_xyxy(boxes, scores, thr).tolist() == textbook(boxes, scores, thr)
+
+
+def test_split_batch_gives_the_same_boxes() -> None:
+    """Splitting a batch over Python threads (the default) is a speed choice only."""
+    frames = evaluation_set([7], None, views=5)
+    imgs = np.stack([f.image for f in frames])
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        split = TinyCenterNetDetector(precision="fp32").detect(imgs)
+        whole = TinyCenterNetDetector(precision="fp32", split_batch=False).detect(imgs)
+        assert torch.get_num_threads() == 2  # restored after the split
+    finally:
+        torch.set_num_threads(threads)
+    assert sum(len(d) for d in whole) > 0
+    for a, b in zip(split, whole, strict=True):
+        assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
+        assert np.array_equal(a.scores, b.scores)

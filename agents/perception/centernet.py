@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -243,6 +244,9 @@ class TinyCenterNetDetector(Detector):
             BF16, AP within 0.01 of fp32 on the held-out set; boxes differ slightly from fp32,
             so the same seed gives the same result on one kind of CPU). None: the class's
             ``default_precision`` (``"auto"``).
+        split_batch: run a batch as one chunk per torch thread, each chunk on its own Python
+            thread with one intra-op thread (faster than intra-op threading for this small
+            network; same boxes). False: one call with the torch threads set.
     """
 
     default_precision = "auto"
@@ -254,6 +258,7 @@ class TinyCenterNetDetector(Detector):
         nms_iou: float = 0.5,
         threads: int | None = None,
         precision: str | None = None,
+        split_batch: bool = True,
     ) -> None:
         super().__init__(score_threshold, nms_iou)
         precision = precision or self.default_precision
@@ -264,16 +269,41 @@ class TinyCenterNetDetector(Detector):
         if precision == "auto":
             precision = "bf16" if bf16_supported() else "fp32"
         self.precision = precision
+        self.split_batch = split_batch
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_size = 0
 
-    def _detect(self, batch: np.ndarray) -> list[Detections]:
-        if self.threads:
-            torch.set_num_threads(self.threads)
-        _, h, w, _ = batch.shape
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
         with (
             torch.inference_mode(),
             torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bf16"),
         ):
-            out = self.model(to_tensor(batch)).float()
+            return self.model(x).float()
+
+    def _detect(self, batch: np.ndarray) -> list[Detections]:
+        if self.threads:
+            torch.set_num_threads(self.threads)
+        n, h, w, _ = batch.shape
+        x = to_tensor(batch)
+        workers = min(torch.get_num_threads(), n) if self.split_batch else 1
+        if workers < 2:
+            out = self._forward(x)
+        else:
+            # Data-parallel over the batch, one intra-op thread per chunk: this network's maps
+            # are small and its elementwise ops memory-bound, so 2 intra-op threads ran a batch
+            # of 11 only 1.2x faster than one; two 1-thread halves side by side ran 1.35-1.4x
+            # faster than that (215 -> 295 frames/s, 2-core AVX-512 Xeon). Boxes are identical
+            # (outputs do not depend on the batch size or the thread count). Decoding stays on
+            # this thread (in the workers it was no faster: numpy NMS holds the GIL).
+            if self._pool is None or self._pool_size < workers:
+                self._pool = ThreadPoolExecutor(workers, thread_name_prefix="tinycenternet")
+                self._pool_size = workers
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                out = torch.cat(list(self._pool.map(self._forward, torch.tensor_split(x, workers))))
+            finally:
+                torch.set_num_threads(threads)
         return decode(out, self.score_threshold, self.nms_iou, h, w)
 
 
