@@ -291,11 +291,14 @@ class TinyCenterNetDetector(Detector):
         else:
             # Data-parallel over the batch, one intra-op thread per chunk: this network's maps
             # are small and its elementwise ops memory-bound, so 2 intra-op threads ran a batch
-            # of 11 only 1.2x faster than one; two 1-thread halves side by side ran 1.35-1.4x
-            # faster than that (215 -> 295 frames/s, 2-core AVX-512 Xeon). Boxes are identical
-            # (outputs do not depend on the batch size or the thread count). Decoding stays on
-            # this thread (in the workers it was no faster: numpy NMS holds the GIL).
+            # of 11 only 1.2x faster than one; two 1-thread halves side by side ran 1.35x faster
+            # than that (forward 215 -> 295 frames/s, detect 200-212 -> 248-260 on a 2-core
+            # AVX-512 Xeon). Boxes are identical (outputs do not depend on the batch size or
+            # the thread count). Decoding stays on this thread (in the workers it was no
+            # faster: numpy NMS holds the GIL).
             if self._pool is None or self._pool_size < workers:
+                if self._pool is not None:
+                    self._pool.shutdown(wait=False)
                 self._pool = ThreadPoolExecutor(workers, thread_name_prefix="tinycenternet")
                 self._pool_size = workers
             threads = torch.get_num_threads()
