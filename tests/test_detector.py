@@ -199,6 +199,32 @@ def test_evaluation_maths() -> None:
     assert none["recall"] == 0.0 and none["ap50"] == 0.0
 
 
+def test_scene_bootstrap_interval() -> None:
+    """``ap50_ci95``: scenes drawn with replacement; equal scenes give a zero-width interval at
+    their AP, a perfect scene and a blind one a wide one, and the interval is seeded."""
+    gt = [[10, 10, 20, 40], [100, 50, 110, 80]]
+    perfect = Detections(
+        np.asarray(gt, np.float32), np.array([0.9, 0.8], np.float32), np.zeros(2, np.int64)
+    )
+    good, blind = _frame(gt, [20.0, 40.0]), _frame(gt, [20.0, 40.0])
+    same = evaluate([good, good], [perfect, perfect], 0.5, 277.0, groups=[0, 1])
+    assert same["ap50_ci95"] == [1.0, 1.0]
+    assert same["within_60m"]["ap50_ci95"] == [1.0, 1.0]
+    frames, dets = [good, blind] * 3, [perfect, Detections.empty()] * 3
+    mixed = evaluate(frames, dets, 0.5, 277.0, groups=[0, 1, 2, 3, 4, 5])
+    lo, hi = mixed["ap50_ci95"]
+    assert 0.0 <= lo < mixed["ap50"] < hi <= 1.0
+    assert evaluate(frames, dets, 0.5, 277.0, groups=[0, 1, 2, 3, 4, 5]) == mixed
+    assert "ap50_ci95" not in evaluate(frames, dets, 0.5, 277.0)
+    assert "ap50_ci95" not in mixed["by_distance"]["0-30"]
+
+
+def test_small_heldout_report_has_scene_intervals(small_heldout_report: dict) -> None:
+    within = small_heldout_report["clear"]["within_60m"]
+    lo, hi = within["ap50_ci95"]
+    assert 0.0 <= lo <= within["ap50"] <= hi <= 1.0
+
+
 def test_evaluation_seeds_are_held_out() -> None:
     with pytest.raises(ValueError, match="held out"):
         evaluation_set([TRAIN_SEED_BASE + 1], None)

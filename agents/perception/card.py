@@ -12,6 +12,7 @@ from agents.perception.data import (
     TRAIN_SEED_BASE,
     VISIBLE_MIN,
 )
+from agents.perception.evaluate import BOOTSTRAP_RESAMPLES
 from agents.perception.train import TrainConfig
 
 
@@ -19,8 +20,15 @@ def _num(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
+def _ap_cell(block: dict) -> str:
+    """AP50 and, where the report has one, its scene-bootstrap 95 % interval."""
+    ci = block.get("ap50_ci95")
+    return _num(block["ap50"]) + (f" ({ci[0]:.2f}-{ci[1]:.2f})" if ci else "")
+
+
 def eval_table(report: dict) -> str:
-    """Markdown table: AP@0.5 overall / within 60 m / per band, precision, recall, F1, IoU."""
+    """Markdown table: AP@0.5 overall / within 60 m (with their scene-bootstrap 95 % intervals,
+    where present) / per band, precision, recall, F1, IoU."""
     bands = list(next(iter(report.values()))["by_distance"])
     head = (
         "| fog | AP50 | AP50 <= 60 m | "
@@ -30,7 +38,7 @@ def eval_table(report: dict) -> str:
     sep = "|" + "---|" * (8 + len(bands))
     rows = [head, sep]
     for name, r in report.items():
-        cells = [name, _num(r["ap50"]), _num(r["within_60m"]["ap50"])]
+        cells = [name, _ap_cell(r), _ap_cell(r["within_60m"])]
         cells += [_num(r["by_distance"][b]["ap50"]) for b in bands]
         cells += [
             _num(r["precision"]),
@@ -138,7 +146,9 @@ Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog co
 inference in {inference} (`mavsim eval-detector --precision fp32|bf16` gives the other).
 Ground truth: pedestrians with visible fraction >= {VISIBLE_MIN} inside the image (however far
 or fogged); COCO 101-point AP at IoU 0.5 over all detections scoring >= 0.01; precision /
-recall / F1 / mean IoU at the operating threshold {threshold}.
+recall / F1 / mean IoU at the operating threshold {threshold}. In brackets: the 95 % interval
+of AP over the evaluation scenes resampled with replacement ({BOOTSTRAP_RESAMPLES} draws), the
+spread another set of {len(eval_seeds)} scenes would give.
 
 {eval_table(report)}
 """

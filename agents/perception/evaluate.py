@@ -23,6 +23,8 @@ from agents.perception.detector import Detections, box_iou
 IOU_MATCH = 0.5
 AP_SCORE_FLOOR = 0.01  # detections down to this score enter AP (COCO keeps all, up to 100)
 MEAN_HEIGHT_M = 1.72
+BOOTSTRAP_RESAMPLES = 1000  # scene resamples for the AP interval
+BOOTSTRAP_SEED = 2024
 BANDS_M: dict[str, tuple[float, float]] = {
     "0-30": (0.0, 30.0),
     "30-60": (30.0, 60.0),
@@ -72,24 +74,28 @@ def _match_frame(
             tally.ious.append(0.0)
 
 
+def _ap(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float | None:
+    """COCO 101-point interpolated AP; None without ground truth (JSON null, never NaN)."""
+    if n_gt == 0:
+        return None
+    order = np.argsort(-scores, kind="stable")
+    tp_c = np.cumsum(tp[order])
+    fp_c = np.cumsum(~tp[order])
+    recall = tp_c / n_gt
+    precision = tp_c / np.maximum(tp_c + fp_c, 1)
+    prec_env = np.maximum.accumulate(precision[::-1])[::-1] if precision.size else precision
+    ap = 0.0
+    for r in np.linspace(0, 1, 101):
+        k = np.searchsorted(recall, r, side="left")
+        ap += prec_env[k] if k < prec_env.size else 0.0
+    return ap / 101
+
+
 def _summarise(t: _Tally, threshold: float) -> dict[str, float | int]:
     scores = np.asarray(t.scores)
     tp = np.asarray(t.tp, bool)
     ious = np.asarray(t.ious)
-    order = np.argsort(-scores, kind="stable")
-    tp_c = np.cumsum(tp[order])
-    fp_c = np.cumsum(~tp[order])
-    if t.n_gt == 0:
-        ap = None  # undefined without ground truth (JSON null, never NaN)
-    else:
-        recall = tp_c / t.n_gt
-        precision = tp_c / np.maximum(tp_c + fp_c, 1)
-        prec_env = np.maximum.accumulate(precision[::-1])[::-1] if precision.size else precision
-        ap = 0.0
-        for r in np.linspace(0, 1, 101):
-            k = np.searchsorted(recall, r, side="left")
-            ap += prec_env[k] if k < prec_env.size else 0.0
-        ap /= 101
+    ap = _ap(scores, tp, t.n_gt)
     op = scores >= threshold
     n_tp, n_fp = int(tp[op].sum()), int((~tp[op]).sum())
     precision_op = n_tp / max(n_tp + n_fp, 1)
@@ -112,19 +118,71 @@ def _summarise(t: _Tally, threshold: float) -> dict[str, float | int]:
     }
 
 
+def _bootstrap_ap_ci(
+    per_frame: list[_Tally], groups: np.ndarray, rng: np.random.Generator
+) -> list[float] | None:
+    """95 % interval of AP over scenes drawn with replacement (``BOOTSTRAP_RESAMPLES`` draws)."""
+    names = np.unique(groups)
+    parts = []
+    for g in names:
+        ts = [t for t, k in zip(per_frame, groups, strict=True) if k == g]
+        parts.append(
+            (
+                np.asarray([s for t in ts for s in t.scores], np.float64),
+                np.asarray([x for t in ts for x in t.tp], bool),
+                sum(t.n_gt for t in ts),
+            )
+        )
+    aps = []
+    for _ in range(BOOTSTRAP_RESAMPLES):
+        pick = rng.integers(len(parts), size=len(parts))
+        n_gt = sum(parts[i][2] for i in pick)
+        ap = _ap(
+            np.concatenate([parts[i][0] for i in pick]),
+            np.concatenate([parts[i][1] for i in pick]),
+            n_gt,
+        )
+        if ap is not None:
+            aps.append(ap)
+    if not aps:
+        return None
+    lo, hi = np.percentile(aps, [2.5, 97.5])
+    return [round(float(lo), 4), round(float(hi), 4)]
+
+
 def evaluate(
-    frames: list[LabelledFrame], detections: list[Detections], threshold: float, focal_px: float
+    frames: list[LabelledFrame],
+    detections: list[Detections],
+    threshold: float,
+    focal_px: float,
+    groups: list[int] | None = None,
 ) -> dict:
-    """Overall, within-60 m and per-distance-band metrics for one set of frames."""
+    """Overall, within-60 m and per-distance-band metrics for one set of frames.
 
-    def run(lo: float, hi: float) -> dict:
-        tally = _Tally([], [], [])
+    With ``groups`` (the scene of each frame), the overall and within-60 m blocks also get
+    ``ap50_ci95``: the 2.5-97.5 % range of AP over scenes resampled with replacement (seeded:
+    the same frames give the same interval), the spread a different set of scenes would give.
+    """
+
+    def run(lo: float, hi: float, ci: bool = False) -> dict:
+        per_frame = []
         for f, d in zip(frames, detections, strict=True):
-            _match_frame(f, d, lo, hi, focal_px, tally)
-        return _summarise(tally, threshold)
+            per_frame.append(_Tally([], [], []))
+            _match_frame(f, d, lo, hi, focal_px, per_frame[-1])
+        tally = _Tally(
+            [s for t in per_frame for s in t.scores],
+            [x for t in per_frame for x in t.tp],
+            [x for t in per_frame for x in t.ious],
+            sum(t.n_gt for t in per_frame),
+        )
+        out = _summarise(tally, threshold)
+        if ci and groups is not None:
+            rng = np.random.default_rng(BOOTSTRAP_SEED)
+            out["ap50_ci95"] = _bootstrap_ap_ci(per_frame, np.asarray(groups), rng)
+        return out
 
-    out = run(0.0, float("inf"))
-    out["within_60m"] = run(0.0, 60.0)
+    out = run(0.0, float("inf"), ci=True)
+    out["within_60m"] = run(0.0, 60.0, ci=True)
     out["by_distance"] = {name: run(lo, hi) for name, (lo, hi) in BANDS_M.items()}
     return out
 
@@ -150,14 +208,16 @@ def evaluate_detector(
     try:
         detector.score_threshold = min(operating, AP_SCORE_FLOOR)
         for name, mor in (fogs or EVAL_FOGS).items():
-            frames = evaluation_set(seeds, mor, views)
+            per_seed = [evaluation_set([s], mor, views) for s in seeds]
+            frames = [f for fs in per_seed for f in fs]
+            groups = [s for s, fs in zip(seeds, per_seed, strict=True) for _ in fs]
             dets: list[Detections] = []
             for i in range(0, len(frames), batch):
                 dets += detector.detect(np.stack([f.image for f in frames[i : i + batch]]))
             report[name] = {
                 "fog_mor_m": mor,
                 "frames": len(frames),
-                **evaluate(frames, dets, operating, focal_px),
+                **evaluate(frames, dets, operating, focal_px, groups),
             }
     finally:
         detector.score_threshold = operating
