@@ -76,8 +76,17 @@ def train_detector_command(
         int, typer.Option(min=1, max=1_000_000, help="Optimiser steps.")
     ] = DEFAULT_TRAIN_STEPS,
     time_budget_s: Annotated[
-        float, typer.Option(min=1.0, help="Stop early after this many s (weights then differ).")
+        float,
+        typer.Option(
+            min=1.0, help="Stop the dense network's training after this many s (weights differ)."
+        ),
     ] = 1800.0,
+    refiner_budget_s: Annotated[
+        float,
+        typer.Option(
+            min=1.0, help="Stop the box refiner's stage (data and training) after this many s."
+        ),
+    ] = 900.0,
     eval_seeds: Annotated[
         str, typer.Option(help="Held-out seeds for the model card.")
     ] = DEFAULT_EVAL_SEEDS,
@@ -99,34 +108,70 @@ def train_detector_command(
             "AVX-512 BF16, about 1.7x faster; float32 elsewhere).",
         ),
     ] = False,
+    refiner_only: Annotated[
+        bool,
+        typer.Option(
+            "--refiner-only",
+            help="Keep the dense network in --out and (re)train only its box refiner.",
+        ),
+    ] = False,
 ) -> None:
-    """Train the built-in detector from scratch on mavsim renders; evaluate; write the card."""
-    from agents.perception.card import eval_table, write_model_card
-    from agents.perception.centernet import save_model
-    from agents.perception.evaluate import evaluate_detector
-    from agents.perception.train import TrainConfig, train
+    """Train the built-in detector from scratch on mavsim renders; evaluate; write the card.
 
+    Two stages: the dense network (until --steps or --time-budget-s), then the box refiner on
+    the dense network's detections (float32, until its steps or --refiner-budget-s).
+    """
+    from agents.perception.card import eval_table, write_model_card
+    from agents.perception.centernet import WeightsError, load_model, save_model
+    from agents.perception.evaluate import evaluate_detector
+    from agents.perception.train import RefinerConfig, TrainConfig, train, train_refiner
+
+    n_threads = threads or max(1, min(2, os.cpu_count() or 1))
+    ref_cfg = RefinerConfig(seed=seed, threads=n_threads, time_budget_s=refiner_budget_s)
     cfg = TrainConfig(
         seed=seed,
         steps=steps,
         time_budget_s=time_budget_s,
-        threads=threads or max(1, min(2, os.cpu_count() or 1)),
+        threads=n_threads,
         bf16=not fp32,
     )
     con = Console(stderr=True)
-    with Progress(
+    columns = (
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn("loss {task.fields[loss]:.3f}"),
         TimeRemainingColumn(),
-        console=con,
-    ) as progress:
-        task = progress.add_task("training", total=steps, loss=float("nan"))
-        model, info = train(
-            cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
+    )
+    if refiner_only:
+        try:
+            model = load_model(out)
+        except WeightsError as exc:
+            raise UserError(f"--refiner-only: {exc}") from None
+        old = out.with_name(out.stem + "_eval.json")
+        try:
+            info = json.loads(old.read_text())["train"]
+            info.pop("refiner", None)
+        except (OSError, ValueError, KeyError, TypeError):
+            raise UserError(
+                f"--refiner-only: {old} (the dense network's training record) is missing or "
+                "unreadable; train both stages instead"
+            ) from None
+    else:
+        with Progress(*columns, console=con) as progress:
+            task = progress.add_task("dense network", total=steps, loss=float("nan"))
+            model, info = train(
+                cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
+            )
+    with Progress(*columns, console=con) as progress:
+        task = progress.add_task("box refiner", total=ref_cfg.steps, loss=float("nan"))
+        refiner, ref_info = train_refiner(
+            model,
+            ref_cfg,
+            lambda step, parts: progress.update(task, completed=step, loss=parts["loss"]),
         )
-    save_model(model, out)
+    info = {**info, "refiner": ref_info}
+    save_model(model, out, refiner)
     detector = _detector(
         out, OPERATING_THRESHOLD, "fp32"
     )  # the card's reference numbers: fp32 everywhere
@@ -143,7 +188,8 @@ def train_detector_command(
     con.print(eval_table(report))
     typer.echo(
         f"wrote {out}, {out.with_name('MODEL_CARD.md')} "
-        f"({info['steps_done']} steps, {info['train_s']} s)"
+        f"({info['steps_done']} steps, {info['train_s']} s; refiner {ref_info['steps_done']} "
+        f"steps, {ref_info['train_s']} s)"
     )
 
 

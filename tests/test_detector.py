@@ -489,3 +489,103 @@ def test_split_batch_gives_the_same_boxes() -> None:
     for a, b in zip(split, whole, strict=True):
         assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
         assert np.array_equal(a.scores, b.scores)
+
+
+def test_refiner_windows_round_trip_and_sample_pixels() -> None:
+    """Window units invert exactly, and a window's samples read the image where it lies."""
+    from agents.perception.refine import (
+        CROP_COLS,
+        CROP_ROWS,
+        crop_windows,
+        from_window,
+        to_window,
+        windows_px,
+    )
+
+    boxes = np.array([[10.0, 20.0, 13.0, 29.0], [100.5, 50.0, 120.0, 90.0]], np.float32)
+    win = windows_px(boxes)
+    assert np.allclose(from_window(to_window(boxes, win), win), boxes, atol=1e-4)
+    img = torch.zeros(3, 64, 160)
+    img[:, 20:30, 10:14] = 1.0  # a bright figure exactly where the first box is
+    crops = crop_windows(img, win[:1])
+    assert crops.shape == (1, 3, CROP_ROWS, CROP_COLS)
+    assert crops[0, :, CROP_ROWS // 2, CROP_COLS // 2].min() == 1.0  # centre inside the figure
+    assert crops[0, :, 0, 0].max() == 0.0  # corner outside
+    # 8-bit levels, as in training
+    assert torch.equal(crops, (crops * 255).round() / 255)
+
+
+def test_refiner_results_do_not_depend_on_the_other_boxes() -> None:
+    """Chunks of fixed size: a crop's output is bit-identical alone or among many."""
+    from agents.perception.centernet import load_weights
+    from agents.perception.refine import CHUNK, fuse_refiner, run_refiner
+
+    _, refiner = load_weights()
+    assert refiner is not None, "the shipped weights carry a box refiner"
+    fused = fuse_refiner(refiner)
+    crops = torch.rand(2 * CHUNK + 5, 3, 32, 16, generator=torch.Generator().manual_seed(0))
+    crops = (crops * 255).round() / 255
+    many = run_refiner(fused, crops)
+    for i in (0, CHUNK - 1, CHUNK, 2 * CHUNK + 4):
+        assert np.array_equal(run_refiner(fused, crops[i : i + 1])[0], many[i])
+    with torch.inference_mode():
+        plain = refiner(crops[:8]).numpy()
+    assert np.allclose(plain, many[:8], atol=1e-4)  # BatchNorm folding keeps the outputs
+
+
+def test_refiner_improves_localisation_of_the_real_model() -> None:
+    """The shipped refiner on held-out frames: higher AP within 60 m (clear) than the dense
+    boxes alone, and a higher mean IoU of the matched boxes."""
+    torch.set_num_threads(2)
+    fogs = {"clear": None}
+    seeds = [0, 1, 2, 3, 4, 5]
+    with_ref = evaluate_detector(TinyCenterNetDetector(), seeds, views=6, fogs=fogs)["clear"]
+    dense = evaluate_detector(TinyCenterNetDetector(refine=False), seeds, views=6, fogs=fogs)
+    a, b = with_ref["within_60m"], dense["clear"]["within_60m"]
+    assert a["ap50"] > b["ap50"] + 0.02, (a, b)
+    assert a["mean_iou"] > b["mean_iou"], (a, b)
+
+
+def test_weights_without_a_refiner(tmp_path) -> None:
+    """Older weights files (no refiner) still load; refine=True then names what is missing."""
+    path = tmp_path / "dense_only.pt"
+    save_model(load_model(), path)
+    det = TinyCenterNetDetector(path)
+    assert det.refiner is None
+    frames = evaluation_set([3], None, views=2)
+    assert len(det.detect(np.stack([f.image for f in frames]))) == 2
+    with pytest.raises(WeightsError, match="no box refiner"):
+        TinyCenterNetDetector(path, refine=True)
+
+
+def test_train_refiner_small_run_saves_and_loads(tmp_path) -> None:
+    """A few steps of the refiner stage on the shipped dense network: deterministic samples,
+    a finite loss, and a weights file that loads with the refiner in it."""
+    from agents.perception.centernet import load_weights
+    from agents.perception.train import RefinerConfig, refiner_samples, train_refiner
+
+    model = load_model()
+    cfg = RefinerConfig(frames=22, steps=3, batch=16)
+    crops, boxes, labels = refiner_samples(model, cfg)
+    again = refiner_samples(model, cfg)
+    assert crops.dtype == np.uint8 and crops.shape[0] == boxes.shape[0] == labels.shape[0] > 20
+    assert np.array_equal(crops, again[0]) and np.array_equal(boxes, again[1])
+    assert labels.any() and not labels.all()
+    refiner, info = train_refiner(model, cfg)
+    assert info["steps_done"] == 3 and np.isfinite(info["history"][-1]["loss"])
+    path = tmp_path / "with_refiner.pt"
+    save_model(model, path, refiner)
+    _, loaded = load_weights(path)
+    assert loaded is not None and loaded.width == cfg.width
+
+
+def test_refiner_only_needs_the_training_record(tmp_path, capsys) -> None:
+    from mavsim import cli
+
+    path = tmp_path / "w.pt"
+    save_model(load_model(), path)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["train-detector", "--out", str(path), "--refiner-only"])
+    assert exc.value.code != 0
+    err = capsys.readouterr().err
+    assert "training record" in err and "Traceback" not in err

@@ -13,6 +13,13 @@ from agents.perception.data import (
     VISIBLE_MIN,
 )
 from agents.perception.evaluate import BOOTSTRAP_RESAMPLES
+from agents.perception.refine import (
+    CROP_COLS,
+    CROP_ROWS,
+    MAX_HEIGHT_PX,
+    WINDOW_PAD_PX,
+    WINDOW_SCALE,
+)
 from agents.perception.train import TrainConfig
 
 
@@ -49,6 +56,36 @@ def eval_table(report: dict) -> str:
         ]
         rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
+
+
+def _without_history(info: dict) -> dict:
+    out = {k: v for k, v in info.items() if k != "history"}
+    if isinstance(out.get("refiner"), dict):
+        out["refiner"] = {k: v for k, v in out["refiner"].items() if k != "history"}
+    return out
+
+
+def _refiner_text(info: dict | None) -> str:
+    """The card's box-refiner paragraph (empty for weights without one)."""
+    if not info:
+        return ""
+    c = info["config"]
+    return f"""
+## Box refiner
+A second stage (`agents/perception/refine.py`): each detection shorter than
+{MAX_HEIGHT_PX:g} px is re-read from the image in a window {WINDOW_SCALE} x its height
++ {WINDOW_PAD_PX:g} px tall (half as wide), sampled {CROP_ROWS} x {CROP_COLS}; a small CNN
+(widths {c["width"]}/{2 * c["width"]}/{4 * c["width"]}, one hidden layer of 128) regresses the
+pedestrian's box in window units and the probability that the window holds one; the score
+becomes the geometric mean of the two. Trained in float32 on {c["frames"]} frames of
+training stream {c["seed"] + c["stream_offset"]} (scenes the dense network never saw): the
+dense network's detections (score >= {c["det_threshold"]}) that overlap a pedestrian by
+IoU >= {c["pos_iou"]} learn its box, those that overlap nothing (IoU < {c["neg_iou"]}) learn
+"none", and every pedestrian enters once more with a jittered box; {info["samples"]} windows
+({info["positives"]} with a pedestrian), AdamW lr {c["lr"]} cosine, batch {c["batch"]},
+{info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE, random flips; {info["train_s"]} s
+(of which data {info["data_s"]} s) on {c["threads"]} thread(s).
+"""
 
 
 def write_model_card(
@@ -108,13 +145,16 @@ def write_model_card(
         else ""
     )
     fogs = ", ".join("clear" if f is None else f"{f:g} m" for f in cfg.get("fogs", TRAIN_FOGS))
+    refiner = _refiner_text(train_info.get("refiner"))
     text = f"""# TinyCenterNet pedestrian detector (mavsim)
 
 Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Regenerate with
 `{command}`
 (bit-identical for the same seed, thread count and precision on the same machine; the
 `--time-budget-s` cut-off, 1800 s by default, stops a slower machine early: the steps done are
-below). bf16 training needs a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other
+below). The box refiner alone, on the dense network already in the file:
+`mavsim train-detector --refiner-only --seed {cfg['seed']} --out {path.name}` (its own
+`--refiner-budget-s`, 900 s by default). bf16 training needs a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other
 weights), and slower: about 0.8 s a step on a 2-core AVX-512 Xeon without either, so that the
 1800 s budget stops it near 2200 of the 5500 steps.
 
@@ -140,7 +180,7 @@ AdamW, lr {cfg["lr"]} cosine, weight decay {cfg["weight_decay"]}, batch {cfg["ba
 {train_info["steps_done"]} steps ({train_info["frames_seen"]} frames) in {train_info["train_s"]} s
 on {cfg["threads"]} CPU thread(s), {precision}; CenterNet focal loss + {loss};
 {reg}. Seed {cfg["seed"]}.
-
+{refiner}
 ## Evaluation
 Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition;
 inference in {inference} (`mavsim eval-detector --precision fp32|bf16` gives the other).
@@ -156,7 +196,7 @@ spread another set of {len(eval_seeds)} scenes would give.
     path.with_name(path.stem + "_eval.json").write_text(
         json.dumps(
             {
-                "train": {k: v for k, v in train_info.items() if k != "history"},
+                "train": _without_history(train_info),
                 "eval_precision": inference,
                 "eval": report,
             },

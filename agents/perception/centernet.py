@@ -13,6 +13,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.perception.detector import Detections, Detector, nms_xyxy
+from agents.perception.refine import BoxRefiner, fuse_refiner, refine_batch
 
 STRIDE = 4
 DEFAULT_WIDTHS = (12, 24, 48)
@@ -151,7 +152,14 @@ class WeightsError(ValueError):
 
 
 def load_model(path: str | os.PathLike[str] = WEIGHTS_PATH) -> TinyCenterNet:
-    """Load weights saved by ``save_model`` safely (``torch.load(weights_only=True)``)."""
+    """Load the dense network saved by ``save_model`` safely (``torch.load(weights_only=True)``)."""
+    return load_weights(path)[0]
+
+
+def load_weights(
+    path: str | os.PathLike[str] = WEIGHTS_PATH,
+) -> tuple[TinyCenterNet, BoxRefiner | None]:
+    """Load the dense network and, where the file has one, its box refiner (eval mode)."""
     p = Path(path)
     if not p.is_file():
         raise WeightsError(
@@ -181,22 +189,38 @@ def load_model(path: str | os.PathLike[str] = WEIGHTS_PATH) -> TinyCenterNet:
             f"{p}: weights do not fit TinyCenterNet{model.widths} (context {model.context}): "
             f"{first}"
         ) from None
-    return model.eval()
+    refiner = None
+    ref = blob.get("refiner")
+    if ref is not None:
+        if not isinstance(ref, dict) or "state_dict" not in ref or "width" not in ref:
+            raise WeightsError(f"{p}: the refiner entry lacks state_dict/width")
+        refiner = BoxRefiner(int(ref["width"]))
+        try:
+            refiner.load_state_dict(ref["state_dict"])
+        except RuntimeError as exc:
+            first = str(exc).splitlines()[0] if str(exc) else "shape mismatch"
+            raise WeightsError(
+                f"{p}: refiner weights do not fit BoxRefiner({refiner.width}): {first}"
+            ) from None
+        refiner.eval()
+    return model.eval(), refiner
 
 
-def save_model(model: TinyCenterNet, path: str | os.PathLike[str]) -> None:
-    """Save widths and state dict (tensors only, loadable with ``weights_only=True``)."""
+def save_model(
+    model: TinyCenterNet, path: str | os.PathLike[str], refiner: BoxRefiner | None = None
+) -> None:
+    """Save widths and state dicts (tensors only, loadable with ``weights_only=True``)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(
-        {
-            "widths": list(model.widths),
-            "context": model.context,
-            "fusion": model.fusion,
-            "state_dict": model.state_dict(),
-        },
-        p,
-    )
+    blob: dict = {
+        "widths": list(model.widths),
+        "context": model.context,
+        "fusion": model.fusion,
+        "state_dict": model.state_dict(),
+    }
+    if refiner is not None:
+        blob["refiner"] = {"width": refiner.width, "state_dict": refiner.state_dict()}
+    torch.save(blob, p)
 
 
 def fuse_batchnorm(model: TinyCenterNet) -> TinyCenterNet:
@@ -247,6 +271,8 @@ class TinyCenterNetDetector(Detector):
         split_batch: run a batch as one chunk per torch thread, each chunk on its own Python
             thread with one intra-op thread (faster than intra-op threading for this small
             network; same boxes). False: one call with the torch threads set.
+        refine: run the weights file's box refiner (``agents.perception.refine``) on boxes
+            shorter than 48 px. None: where the file has one; True: require it; False: off.
     """
 
     default_precision = "auto"
@@ -259,12 +285,19 @@ class TinyCenterNetDetector(Detector):
         threads: int | None = None,
         precision: str | None = None,
         split_batch: bool = True,
+        refine: bool | None = None,
     ) -> None:
         super().__init__(score_threshold, nms_iou)
         precision = precision or self.default_precision
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-        self.model = fuse_batchnorm(load_model(weights)).to(memory_format=torch.channels_last)
+        model, refiner = load_weights(weights)
+        if refine and refiner is None:
+            raise WeightsError(f"{weights}: no box refiner in this weights file (refine=True)")
+        self.model = fuse_batchnorm(model).to(memory_format=torch.channels_last)
+        self.refiner = (
+            fuse_refiner(refiner) if refiner is not None and refine is not False else None
+        )
         self.threads = threads
         if precision == "auto":
             precision = "bf16" if bf16_supported() else "fp32"
@@ -307,7 +340,25 @@ class TinyCenterNetDetector(Detector):
                 out = torch.cat(list(self._pool.map(self._forward, torch.tensor_split(x, workers))))
             finally:
                 torch.set_num_threads(threads)
-        return decode(out, self.score_threshold, self.nms_iou, h, w)
+        dets = decode(out, self.score_threshold, self.nms_iou, h, w)
+        if self.refiner is None:
+            return dets
+        boxes, scores = refine_batch(
+            self.refiner,
+            x,
+            [d.boxes_xyxy_px for d in dets],
+            [d.scores for d in dets],
+            h,
+            w,
+        )
+        results = []
+        for b, s in zip(boxes, scores, strict=True):
+            keep = s >= self.score_threshold  # a refined score can fall below the threshold
+            b, s = b[keep], s[keep]
+            # NMS again: refined boxes of one pedestrian now overlap, rescored in a new order
+            kept = nms_xyxy(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
+            results.append(Detections(b[kept], s[kept], np.zeros(kept.size, np.int64)))
+        return results
 
 
 class TinyCenterNetFp32Detector(TinyCenterNetDetector):

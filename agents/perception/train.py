@@ -279,3 +279,164 @@ def train(
         "history": history,
     }
     return model, info
+
+
+@dataclass(frozen=True)
+class RefinerConfig:
+    """Settings of the box refiner's training (recorded in the model card).
+
+    Data: the trained dense detector runs (fp32, score >= ``det_threshold``) on ``frames``
+    training frames of its own stream ``stream_offset`` above the training seed (scenes it was
+    not trained on); every detection shorter than ``refine.MAX_HEIGHT_PX`` that overlaps a
+    pedestrian by IoU >= ``pos_iou`` learns that pedestrian's box, one that overlaps nothing
+    (IoU < ``neg_iou`` with pedestrians and ignore boxes) learns "no pedestrian"; each
+    pedestrian also enters once more with its box jittered (``jitter_*``: centre by a fraction
+    of the size plus px, size by a log-normal factor).
+    """
+
+    seed: int = 0
+    frames: int = 13200
+    steps: int = 4500
+    batch: int = 256
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    width: int = 16
+    box_weight: float = 10.0
+    det_threshold: float = 0.05
+    pos_iou: float = 0.2
+    neg_iou: float = 0.1
+    jitter_centre: tuple[float, float] = (0.15, 0.08)  # x, y: fraction of width, height
+    jitter_centre_px: float = 0.5
+    jitter_log_size: tuple[float, float] = (0.2, 0.12)  # w, h
+    stream_offset: int = 7
+    threads: int = 2
+    time_budget_s: float = 900.0
+
+
+def refiner_samples(
+    model: TinyCenterNet, cfg: RefinerConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Window crops (n, 3, R, C) uint8, target boxes in window units (n, 4) and labels (n,)."""
+    from agents.perception.centernet import decode, fuse_batchnorm
+    from agents.perception.detector import box_iou
+    from agents.perception.refine import MAX_HEIGHT_PX, crop_windows, to_window, windows_px
+
+    dense = fuse_batchnorm(model).eval()
+    stream = training_stream(cfg.seed + cfg.stream_offset)
+    rng = np.random.default_rng([cfg.seed, 19])
+    crops: list[np.ndarray] = []
+    boxes: list[np.ndarray] = []
+    labels: list[np.ndarray] = []
+    done = 0
+    while done < cfg.frames:
+        frames = [next(stream) for _ in range(min(11, cfg.frames - done))]
+        done += len(frames)
+        with torch.inference_mode():
+            out = dense(to_tensor(np.stack([f.image for f in frames]))).float()
+        h_img, w_img = frames[0].image.shape[:2]
+        for f, det in zip(frames, decode(out, cfg.det_threshold, 0.5, h_img, w_img), strict=True):
+            b = det.boxes_xyxy_px[
+                (det.boxes_xyxy_px[:, 3] - det.boxes_xyxy_px[:, 1]) < MAX_HEIGHT_PX
+            ]
+            n_gt = len(f.boxes)
+            iou = box_iou(b, f.boxes) if n_gt and len(b) else np.zeros((len(b), 1))
+            best, match = iou.max(1), iou.argmax(1)
+            over_ign = box_iou(b, f.ignore).max(1) if len(f.ignore) and len(b) else np.zeros(len(b))
+            pos = best >= cfg.pos_iou
+            neg = (best < cfg.neg_iou) & (over_ign < cfg.neg_iou)
+            keep = pos | neg
+            gt = f.boxes[(f.boxes[:, 3] - f.boxes[:, 1]) < MAX_HEIGHT_PX]
+            jit = _jitter(gt, rng, cfg)
+            src = np.concatenate([b[keep], jit]).astype(np.float32)
+            if not len(src):
+                continue
+            target = np.zeros((len(src), 4), np.float32)
+            if n_gt:
+                target[: int(keep.sum())] = f.boxes[match[keep]]
+            target[int(keep.sum()) :] = gt
+            win = windows_px(src)
+            img = torch.from_numpy(f.image).permute(2, 0, 1).float().div_(255.0)
+            crops.append(crop_windows(img, win).mul_(255.0).round_().to(torch.uint8).numpy())
+            boxes.append(to_window(target, win))
+            labels.append(np.concatenate([pos[keep], np.ones(len(jit), bool)]))
+    return np.concatenate(crops), np.concatenate(boxes), np.concatenate(labels)
+
+
+def _jitter(gt: np.ndarray, rng: np.random.Generator, cfg: RefinerConfig) -> np.ndarray:
+    """Ground-truth boxes moved and resized at random (the refiner's augmentation)."""
+    n = len(gt)
+    w, h = gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1]
+    noise = rng.normal(size=(n, 6))
+    cx = 0.5 * (gt[:, 0] + gt[:, 2]) + noise[:, 0] * cfg.jitter_centre[0] * w
+    cy = 0.5 * (gt[:, 1] + gt[:, 3]) + noise[:, 1] * cfg.jitter_centre[1] * h
+    cx += noise[:, 2] * cfg.jitter_centre_px
+    cy += noise[:, 3] * cfg.jitter_centre_px
+    w2 = w * np.exp(noise[:, 4] * cfg.jitter_log_size[0])
+    h2 = h * np.exp(noise[:, 5] * cfg.jitter_log_size[1])
+    return np.stack([cx - w2 / 2, cy - h2 / 2, cx + w2 / 2, cy + h2 / 2], 1).astype(np.float32)
+
+
+def train_refiner(
+    model: TinyCenterNet,
+    cfg: RefinerConfig,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+):
+    """Train the box refiner for the trained ``model`` (float32; deterministic for a seed, a
+    model and a thread count). Returns the refiner (eval mode) and an info dict."""
+    from agents.perception.refine import BoxRefiner
+
+    torch.set_num_threads(cfg.threads)
+    start = time.perf_counter()
+    crops, boxes, labels = refiner_samples(model, cfg)
+    data_s = time.perf_counter() - start
+    torch.manual_seed(cfg.seed)
+    refiner = BoxRefiner(cfg.width).to(memory_format=torch.channels_last)
+    opt = torch.optim.AdamW(refiner.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    x_all = torch.from_numpy(crops)
+    y_all = torch.from_numpy(boxes)
+    l_all = torch.from_numpy(labels.astype(np.float32))
+    gen = torch.Generator().manual_seed(cfg.seed)
+    history: list[dict[str, float]] = []
+    step = 0
+    refiner.train()
+    for step in range(1, cfg.steps + 1):
+        lr = cfg.lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / cfg.steps))
+        for g in opt.param_groups:
+            g["lr"] = lr
+        idx = torch.randint(len(x_all), (cfg.batch,), generator=gen)
+        x = x_all[idx].float().div_(255.0)
+        y = y_all[idx].clone()
+        lab = l_all[idx]
+        flip = torch.rand(cfg.batch, generator=gen) < 0.5
+        x[flip] = x[flip].flip(-1)
+        y[flip] = torch.stack([-y[flip][:, 2], y[flip][:, 1], -y[flip][:, 0], y[flip][:, 3]], 1)
+        out = refiner(x.contiguous(memory_format=torch.channels_last))
+        l_box = ((out[:, :4] - y).abs().sum(1) * lab).sum() / lab.sum().clamp(min=1.0)
+        l_cls = torch.nn.functional.binary_cross_entropy_with_logits(out[:, 4], lab)
+        loss = cfg.box_weight * l_box + l_cls
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        parts = {
+            "loss": float(loss.detach()),
+            "box": float(l_box.detach()),
+            "cls": float(l_cls.detach()),
+            "lr": lr,
+        }
+        if step % 50 == 0 or step == 1:
+            history.append({"step": step, **parts})
+        if on_step:
+            on_step(step, parts)
+        if time.perf_counter() - start > cfg.time_budget_s:
+            break
+    refiner.eval()
+    info = {
+        "config": asdict(cfg),
+        "samples": len(x_all),
+        "positives": int(labels.sum()),
+        "steps_done": step,
+        "data_s": round(data_s, 1),
+        "train_s": round(time.perf_counter() - start, 1),
+        "history": history,
+    }
+    return refiner, info

@@ -1,0 +1,211 @@
+"""Second-stage box refinement: each small detection re-read from the image at native resolution.
+
+TinyCenterNet places boxes from stride-4 cells: a pedestrian 50 m away is 2.8 x 9 px, so its
+box must be right to about 1 px for IoU 0.5, and at 30-60 m the dense head's best box missed
+that for a third of the pedestrians (validation seeds 100-111). ``BoxRefiner`` is a small CNN
+that sees a window around each detection sampled from the image (``CROP_ROWS`` x ``CROP_COLS``
+samples, finer than the pixels for small boxes), regresses the pedestrian's box in window units
+and the probability that the window holds one; the refined score is the geometric mean of the
+detector's score and that probability.
+
+Boxes at least ``MAX_HEIGHT_PX`` tall are kept as they are. Crops run through the refiner in
+chunks of ``CHUNK`` (zero-padded), so a box's result does not depend on how many other boxes a
+batch holds (distributed runs give the same boxes as one process).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+CROP_ROWS = 32  # window samples, rows
+CROP_COLS = 16  # window samples, columns
+WINDOW_SCALE = 1.6  # window height = WINDOW_SCALE x box height + WINDOW_PAD_PX
+WINDOW_PAD_PX = 6.0
+MIN_BOX_HEIGHT_PX = 2.0  # a degenerate box gets a window of at least this height's size
+MAX_HEIGHT_PX = 48.0  # taller boxes are not refined (their stride-4 error is small in IoU)
+CHUNK = 16  # crops per refiner call (fixed shape: results do not depend on the batch)
+RESCORE_WEIGHT = 0.5  # refined score = score^(1 - w) * p^w
+DEFAULT_WIDTH = 16
+
+
+def _cbr(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class BoxRefiner(nn.Module):
+    """Window crops (n, 3, CROP_ROWS, CROP_COLS) in [0, 1] -> (n, 5): box x1, y1, x2, y2 in
+    window units (window centre 0, window size 1) and a pedestrian logit."""
+
+    def __init__(self, width: int = DEFAULT_WIDTH) -> None:
+        super().__init__()
+        c = int(width)
+        self.width = c
+        self.features = nn.Sequential(
+            _cbr(3, c), _cbr(c, 2 * c, 2), _cbr(2 * c, 2 * c), _cbr(2 * c, 4 * c, 2)
+        )
+        self.fc = nn.Sequential(
+            nn.Flatten(),
+            nn.Linear(4 * c * (CROP_ROWS // 4) * (CROP_COLS // 4), 128),
+            nn.ReLU(inplace=True),
+            nn.Linear(128, 5),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc(self.features(x))
+
+
+def windows_px(boxes: np.ndarray) -> np.ndarray:
+    """(n, 4) boxes x1, y1, x2, y2 -> (n, 4) windows: centre x, centre y, width, height (px)."""
+    boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
+    cx = 0.5 * (boxes[:, 0] + boxes[:, 2])
+    cy = 0.5 * (boxes[:, 1] + boxes[:, 3])
+    h = np.maximum(boxes[:, 3] - boxes[:, 1], MIN_BOX_HEIGHT_PX)
+    wh = WINDOW_SCALE * h + WINDOW_PAD_PX
+    return np.stack([cx, cy, wh * (CROP_COLS / CROP_ROWS), wh], 1).astype(np.float32)
+
+
+def to_window(boxes: np.ndarray, win: np.ndarray) -> np.ndarray:
+    """Boxes in px -> window units (the window's centre at 0, its width and height 1)."""
+    x = (boxes[:, [0, 2]] - win[:, :1]) / win[:, 2:3]
+    y = (boxes[:, [1, 3]] - win[:, 1:2]) / win[:, 3:4]
+    return np.stack([x[:, 0], y[:, 0], x[:, 1], y[:, 1]], 1).astype(np.float32)
+
+
+def from_window(t: np.ndarray, win: np.ndarray) -> np.ndarray:
+    """Inverse of ``to_window``."""
+    x = win[:, :1] + t[:, [0, 2]] * win[:, 2:3]
+    y = win[:, 1:2] + t[:, [1, 3]] * win[:, 3:4]
+    return np.stack([x[:, 0], y[:, 0], x[:, 1], y[:, 1]], 1).astype(np.float32)
+
+
+def _grid(win: np.ndarray, h: int, w: int) -> torch.Tensor:
+    """(n, 4) windows -> (n * R, C, 2) grid_sample coordinates in an H x W image."""
+    n = int(win.shape[0])
+    wt = torch.from_numpy(np.ascontiguousarray(win, np.float32))
+    ys = (torch.arange(CROP_ROWS, dtype=torch.float32) + 0.5) / CROP_ROWS - 0.5
+    xs = (torch.arange(CROP_COLS, dtype=torch.float32) + 0.5) / CROP_COLS - 0.5
+    py = wt[:, 1:2] + ys[None] * wt[:, 3:4]  # (n, R) px
+    px = wt[:, 0:1] + xs[None] * wt[:, 2:3]  # (n, C) px
+    gy = 2.0 * py / max(h - 1, 1) - 1.0
+    gx = 2.0 * px / max(w - 1, 1) - 1.0
+    return torch.stack(
+        [
+            gx[:, None, :].expand(n, CROP_ROWS, CROP_COLS),
+            gy[:, :, None].expand(n, CROP_ROWS, CROP_COLS),
+        ],
+        -1,
+    ).reshape(n * CROP_ROWS, CROP_COLS, 2)
+
+
+def crop_windows_batch(images: torch.Tensor, wins: list[np.ndarray]) -> torch.Tensor:
+    """Bilinear samples of each image's windows, one ``grid_sample`` for the batch.
+
+    Args:
+        images: (B, 3, H, W) float in [0, 1].
+        wins: per image (n_i, 4) windows (``windows_px``).
+
+    Returns:
+        (sum n_i, 3, R, C) crops, image by image. Pixel k sits at coordinate k (the boxes'
+        convention); samples outside the image repeat the border; values are rounded to 8-bit
+        levels, in training and in use alike.
+    """
+    b, _, h, w = images.shape
+    counts = [int(x.shape[0]) for x in wins]
+    n_max = max(counts, default=0)
+    if n_max == 0:
+        return torch.zeros((0, 3, CROP_ROWS, CROP_COLS))
+    grid = torch.full((b, n_max * CROP_ROWS, CROP_COLS, 2), -1.0)
+    for i, win in enumerate(wins):
+        if counts[i]:
+            grid[i, : counts[i] * CROP_ROWS] = _grid(win, h, w)
+    out = F.grid_sample(
+        images.float(), grid, mode="bilinear", padding_mode="border", align_corners=True
+    )  # (B, 3, n_max * R, C)
+    out = out.reshape(b, 3, n_max, CROP_ROWS, CROP_COLS).permute(0, 2, 1, 3, 4)
+    crops = torch.cat([out[i, : counts[i]] for i in range(b) if counts[i]])
+    return crops.mul(255.0).round_().div_(255.0).contiguous()
+
+
+def crop_windows(image: torch.Tensor, win: np.ndarray) -> torch.Tensor:
+    """``crop_windows_batch`` for one (3, H, W) image: (n, 3, R, C) crops."""
+    return crop_windows_batch(image[None], [win])
+
+
+def run_refiner(refiner: BoxRefiner, crops: torch.Tensor) -> np.ndarray:
+    """(n, 3, R, C) crops -> (n, 5) outputs, ``CHUNK`` crops per call (zero-padded)."""
+    n = int(crops.shape[0])
+    outs = []
+    with torch.inference_mode():
+        for i in range(0, n, CHUNK):
+            part = crops[i : i + CHUNK]
+            k = int(part.shape[0])
+            if k < CHUNK:
+                part = torch.cat([part, part.new_zeros((CHUNK - k, *part.shape[1:]))])
+            outs.append(refiner(part.contiguous(memory_format=torch.channels_last))[:k].float())
+    return torch.cat(outs).numpy() if outs else np.zeros((0, 5), np.float32)
+
+
+def refine_batch(
+    refiner: BoxRefiner,
+    images: torch.Tensor,
+    boxes: list[np.ndarray],
+    scores: list[np.ndarray],
+    height: int,
+    width: int,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Refine the boxes shorter than ``MAX_HEIGHT_PX`` of a batch of images; rescore them.
+
+    Args:
+        refiner: the trained refiner (eval mode).
+        images: (B, 3, H', W') float in [0, 1] (H' >= H, W' >= W: padding is cut off).
+        boxes: per image (n, 4) x1, y1, x2, y2 in px; scores: per image (n,).
+        height, width: the images' size H, W before padding (px).
+
+    Returns:
+        Per image the new boxes (clipped to the image) and scores; taller boxes unchanged.
+    """
+    h, w = int(height), int(width)
+    boxes = [b.astype(np.float32, copy=True) for b in boxes]
+    scores = [s.astype(np.float32, copy=True) for s in scores]
+    small = [(b[:, 3] - b[:, 1]) < MAX_HEIGHT_PX for b in boxes]
+    wins = [windows_px(b[m]) for b, m in zip(boxes, small, strict=True)]
+    if not any(len(win) for win in wins):
+        return boxes, scores
+    out = run_refiner(refiner, crop_windows_batch(images[:, :, :h, :w], wins))
+    k = 0
+    for b, s, m, win in zip(boxes, scores, small, wins, strict=True):
+        n = len(win)
+        if not n:
+            continue
+        o, k = out[k : k + n], k + n
+        new = from_window(o[:, :4], win)
+        new[:, [0, 2]] = new[:, [0, 2]].clip(0, w - 1)
+        new[:, [1, 3]] = new[:, [1, 3]].clip(0, h - 1)
+        bad = (new[:, 2] <= new[:, 0]) | (new[:, 3] <= new[:, 1])  # inside out: keep the old
+        new[bad] = b[m][bad]
+        p = 1.0 / (1.0 + np.exp(-o[:, 4].astype(np.float64)))
+        b[m] = new
+        s[m] = (s[m].astype(np.float64) ** (1.0 - RESCORE_WEIGHT) * p**RESCORE_WEIGHT).astype(
+            np.float32
+        )
+    return boxes, scores
+
+
+def fuse_refiner(refiner: BoxRefiner) -> BoxRefiner:
+    """Fold the refiner's BatchNorms into its convolutions (eval mode, same outputs)."""
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    fused = copy.deepcopy(refiner).eval()
+    for block in fused.features:
+        block[0] = fuse_conv_bn_eval(block[0], block[1])
+        block[1] = nn.Identity()
+    return fused.to(memory_format=torch.channels_last)
