@@ -82,8 +82,9 @@ def test_same_input_same_boxes(detector: TinyCenterNetDetector) -> None:
 
 def test_outputs_do_not_depend_on_threads_or_batch(detector: TinyCenterNetDetector) -> None:
     """Bit-identical boxes for 1 or 2 torch threads and any batch size: a distributed run (one
-    thread per worker, small batches) must give the in-process run's summary byte for byte."""
-    frames = evaluation_set([6], 80.0, views=5)
+    thread per worker, small batches) must give the in-process run's summary byte for byte.
+    (Seed 7 has a box that the refiner placed 1e-6 differently with 2 threads.)"""
+    frames = evaluation_set([6, 7], 80.0, views=6)
     imgs = np.stack([f.image for f in frames])
     threads = torch.get_num_threads()
     try:

@@ -146,6 +146,12 @@ def write_model_card(
     )
     fogs = ", ".join("clear" if f is None else f"{f:g} m" for f in cfg.get("fogs", TRAIN_FOGS))
     refiner = _refiner_text(train_info.get("refiner"))
+    refined = (
+        f"; boxes under {MAX_HEIGHT_PX:g} px then go through the box refiner (below) and box "
+        "NMS runs again"
+        if refiner
+        else ""
+    )
     text = f"""# TinyCenterNet pedestrian detector (mavsim)
 
 Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Regenerate with
@@ -162,8 +168,8 @@ weights), and slower: about 0.8 s a step on a 2-core AVX-512 Xeon without either
 CenterNet-style, from scratch: {arch};
 one head with a pedestrian heatmap, log box size and centre offset. Decoding: every heatmap
 cell a candidate (no 3x3 peak picking: it drops people standing side by side), top 128 per
-image, box NMS IoU 0.5, operating score threshold {threshold} (chosen for F1 within 60 m on
-validation seeds 100-111, not the evaluation seeds).
+image, box NMS IoU 0.5{refined}, operating score threshold {threshold} (chosen for F1 within
+60 m on validation seeds 100-111, not the evaluation seeds).
 
 ## Data recipe
 Online renders of random `foggy_highway` variants (road straight / curved / winding, 2-4

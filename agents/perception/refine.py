@@ -144,13 +144,21 @@ def run_refiner(refiner: BoxRefiner, crops: torch.Tensor) -> np.ndarray:
     """(n, 3, R, C) crops -> (n, 5) outputs, ``CHUNK`` crops per call (zero-padded)."""
     n = int(crops.shape[0])
     outs = []
-    with torch.inference_mode():
-        for i in range(0, n, CHUNK):
-            part = crops[i : i + CHUNK]
-            k = int(part.shape[0])
-            if k < CHUNK:
-                part = torch.cat([part, part.new_zeros((CHUNK - k, *part.shape[1:]))])
-            outs.append(refiner(part.contiguous(memory_format=torch.channels_last))[:k].float())
+    threads = torch.get_num_threads()
+    # one intra-op thread: with two, oneDNN's sums for these small layers came out in another
+    # order (a box 1e-6 off), and a distributed worker (one thread) must give the same boxes
+    torch.set_num_threads(1)
+    try:
+        with torch.inference_mode():
+            for i in range(0, n, CHUNK):
+                part = crops[i : i + CHUNK]
+                k = int(part.shape[0])
+                if k < CHUNK:
+                    part = torch.cat([part, part.new_zeros((CHUNK - k, *part.shape[1:]))])
+                part = part.contiguous(memory_format=torch.channels_last)
+                outs.append(refiner(part)[:k].float())
+    finally:
+        torch.set_num_threads(threads)
     return torch.cat(outs).numpy() if outs else np.zeros((0, 5), np.float32)
 
 
