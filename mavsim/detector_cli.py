@@ -223,6 +223,13 @@ def _unsplit(weights: Path):
     return det
 
 
+def _without_refiner(weights: Path):
+    """The fp32 detector without its box refiner (the dense boxes), for comparison."""
+    det = _detector(weights, OPERATING_THRESHOLD, "fp32")
+    det.refiner = None
+    return det
+
+
 def _time_detector(det, imgs: np.ndarray, repeats: int) -> dict:
     """Median batched frames/s (one descheduled burst does not move it), best batch, and the
     single-image latency percentiles."""
@@ -256,7 +263,8 @@ def bench_detector_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available,
-    in fp32 and (where the CPU runs it natively, then the default) bf16."""
+    in fp32 and (where the CPU runs it natively, then the default) bf16; fp32 also in one call
+    and without the box refiner, for comparison."""
     import torch
 
     from agents.perception.centernet import bf16_supported
@@ -279,6 +287,9 @@ def bench_detector_command(
             "native_bf16": bf16_supported(),
         },
         "fp32_intra_op": _time_detector(_unsplit(weights), imgs, repeats)["frames_per_s"],
+        "fp32_without_refiner": _time_detector(_without_refiner(weights), imgs, repeats)[
+            "frames_per_s"
+        ],
         "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, repeats)
         if bf16_supported()
         else None,
@@ -290,7 +301,8 @@ def bench_detector_command(
         f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] batched (batch {batch}, "
         f"{threads} threads, fp32); single image p50 {result['latency_ms_p50']} ms, "
         f"p99 {result['latency_ms_p99']} ms (the batch split over threads; "
-        f"{result['fp32_intra_op']:.0f} frames/s in one call with intra-op threads)"
+        f"{result['fp32_intra_op']:.0f} frames/s in one call with intra-op threads; "
+        f"{result['fp32_without_refiner']:.0f} frames/s without the box refiner)"
     )
     if result["bf16"]:
         b = result["bf16"]

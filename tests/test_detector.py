@@ -590,3 +590,17 @@ def test_refiner_only_needs_the_training_record(tmp_path, capsys) -> None:
     assert exc.value.code != 0
     err = capsys.readouterr().err
     assert "training record" in err and "Traceback" not in err
+
+
+def test_bench_detector_reports_both_settings() -> None:
+    """``mavsim bench detector --json`` (a few repeats): the default and the comparisons."""
+    from mavsim.cli import app
+
+    result = CliRunner().invoke(
+        app, ["bench", "detector", "--repeats", "2", "--batch", "3", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    for key in ("frames_per_s", "fp32_intra_op", "fp32_without_refiner", "latency_ms_p50"):
+        assert out[key] > 0, key
+    assert out["batch"] == 3 and out["resolution_px"] == [320, 192]
