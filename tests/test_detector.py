@@ -604,3 +604,20 @@ def test_bench_detector_reports_both_settings() -> None:
     for key in ("frames_per_s", "fp32_intra_op", "fp32_without_refiner", "latency_ms_p50"):
         assert out[key] > 0, key
     assert out["batch"] == 3 and out["resolution_px"] == [320, 192]
+
+
+def test_a_broken_refiner_entry_names_the_path(tmp_path) -> None:
+    from agents.perception.refine import BoxRefiner
+
+    path = tmp_path / "bad_refiner.pt"
+    save_model(load_model(), path, BoxRefiner(8))
+    blob = torch.load(path, weights_only=True)
+    blob["refiner"]["width"] = 16  # the tensors are for width 8
+    torch.save(blob, path)
+    with pytest.raises(WeightsError, match="refiner weights do not fit") as exc:
+        TinyCenterNetDetector(path)
+    assert str(path) in str(exc.value)
+    blob["refiner"] = {"width": 16}
+    torch.save(blob, path)
+    with pytest.raises(WeightsError, match="lacks state_dict"):
+        TinyCenterNetDetector(path)
