@@ -159,7 +159,7 @@ Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Rege
 (bit-identical for the same seed, thread count and precision on the same machine; the
 `--time-budget-s` cut-off, 1800 s by default, stops a slower machine early: the steps done are
 below). The box refiner alone, on the dense network already in the file:
-`mavsim train-detector --refiner-only --seed {cfg['seed']} --out {path.name}` (its own
+`mavsim train-detector --refiner-only --seed {cfg["seed"]} --out {path.name}` (its own
 `--refiner-budget-s`, 900 s by default; the time it took is below). bf16 training needs
 a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other weights), and slower: about
 0.8 s a step on a 2-core AVX-512 Xeon without either, so that the 1800 s budget stops it near

@@ -13,6 +13,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.perception.detector import Detections, Detector, nms_xyxy
+from agents.perception.layers import conv_bn_relu, fold_batchnorm
 from agents.perception.refine import BoxRefiner, fuse_refiner, refine_batch
 
 STRIDE = 4
@@ -22,14 +23,6 @@ PEAK_WINDOW = 1  # heatmap peak picking window in cells (1: none, box NMS only)
 OPERATING_THRESHOLD = 0.5  # chosen for F1 within 60 m on validation seeds 100-111 (not 0-11)
 FUSIONS = ("concat", "add")
 WEIGHTS_PATH = Path(__file__).resolve().parent / "weights" / "tiny_centernet.pt"
-
-
-def _cbr(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
-        nn.BatchNorm2d(c_out),
-        nn.ReLU(inplace=True),
-    )
 
 
 class TinyCenterNet(nn.Module):
@@ -56,16 +49,20 @@ class TinyCenterNet(nn.Module):
         self.widths = tuple(widths)
         self.context = int(context)
         self.fusion = fusion
-        self.stage4 = nn.Sequential(_cbr(3, a, 2), _cbr(a, b, 2), _cbr(b, b))
-        self.stage8 = nn.Sequential(_cbr(b, c, 2), _cbr(c, c), _cbr(c, c))
+        self.stage4 = nn.Sequential(
+            conv_bn_relu(3, a, 2), conv_bn_relu(a, b, 2), conv_bn_relu(b, b)
+        )
+        self.stage8 = nn.Sequential(conv_bn_relu(b, c, 2), conv_bn_relu(c, c), conv_bn_relu(c, c))
         if self.context:
-            self.stage16 = nn.Sequential(_cbr(c, self.context, 2), _cbr(self.context, self.context))
+            self.stage16 = nn.Sequential(
+                conv_bn_relu(c, self.context, 2), conv_bn_relu(self.context, self.context)
+            )
             self.lateral16 = nn.Conv2d(self.context, c, 1)
         if fusion == "concat":
-            self.fuse = _cbr(b + c, b)
+            self.fuse = conv_bn_relu(b + c, b)
         else:  # "add": FPN-style, the stride-8 features projected to b channels and added
             self.lateral8 = nn.Conv2d(c, b, 1)
-            self.fuse = _cbr(b, b)
+            self.fuse = conv_bn_relu(b, b)
         self.head = nn.Conv2d(b, 5, 1)
         nn.init.constant_(self.head.bias, 0.0)
         with torch.no_grad():
@@ -181,29 +178,33 @@ def load_weights(
     model = TinyCenterNet(
         tuple(int(w) for w in blob["widths"]), int(blob.get("context", 0)), fusion
     )
-    try:
-        model.load_state_dict(blob["state_dict"])
-    except RuntimeError as exc:
-        first = str(exc).splitlines()[0] if str(exc) else "shape mismatch"
-        raise WeightsError(
-            f"{p}: weights do not fit TinyCenterNet{model.widths} (context {model.context}): "
-            f"{first}"
-        ) from None
+    _load_state(
+        model,
+        blob["state_dict"],
+        f"{p}: weights do not fit TinyCenterNet{model.widths} (context {model.context})",
+    )
     refiner = None
     ref = blob.get("refiner")
     if ref is not None:
         if not isinstance(ref, dict) or "state_dict" not in ref or "width" not in ref:
             raise WeightsError(f"{p}: the refiner entry lacks state_dict/width")
         refiner = BoxRefiner(int(ref["width"]))
-        try:
-            refiner.load_state_dict(ref["state_dict"])
-        except RuntimeError as exc:
-            first = str(exc).splitlines()[0] if str(exc) else "shape mismatch"
-            raise WeightsError(
-                f"{p}: refiner weights do not fit BoxRefiner({refiner.width}): {first}"
-            ) from None
+        _load_state(
+            refiner,
+            ref["state_dict"],
+            f"{p}: refiner weights do not fit BoxRefiner({refiner.width})",
+        )
         refiner.eval()
     return model.eval(), refiner
+
+
+def _load_state(module: nn.Module, state: dict, what: str) -> None:
+    """``load_state_dict`` with a shape mismatch as a ``WeightsError`` starting with ``what``."""
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else "shape mismatch"
+        raise WeightsError(f"{what}: {first}") from None
 
 
 def save_model(
@@ -225,15 +226,11 @@ def save_model(
 
 def fuse_batchnorm(model: TinyCenterNet) -> TinyCenterNet:
     """Fold every BatchNorm into its convolution for inference (same outputs, ~15 % faster)."""
-    from torch.nn.utils.fusion import fuse_conv_bn_eval
-
     fused = copy.deepcopy(model).eval()
     blocks = [*fused.stage4, *fused.stage8, fused.fuse]
     if fused.context:
         blocks += [*fused.stage16]
-    for block in blocks:
-        block[0] = fuse_conv_bn_eval(block[0], block[1])
-        block[1] = nn.Identity()
+    fold_batchnorm(blocks)
     return fused
 
 

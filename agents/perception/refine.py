@@ -22,6 +22,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from agents.perception.layers import conv_bn_relu, fold_batchnorm
+
 CROP_ROWS = 32  # window samples, rows
 CROP_COLS = 16  # window samples, columns
 WINDOW_SCALE = 1.6  # window height = WINDOW_SCALE x box height + WINDOW_PAD_PX
@@ -33,14 +35,6 @@ RESCORE_WEIGHT = 0.5  # refined score = score^(1 - w) * p^w
 DEFAULT_WIDTH = 16
 
 
-def _cbr(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
-        nn.BatchNorm2d(c_out),
-        nn.ReLU(inplace=True),
-    )
-
-
 class BoxRefiner(nn.Module):
     """Window crops (n, 3, CROP_ROWS, CROP_COLS) in [0, 1] -> (n, 5): box x1, y1, x2, y2 in
     window units (window centre 0, window size 1) and a pedestrian logit."""
@@ -50,7 +44,10 @@ class BoxRefiner(nn.Module):
         c = int(width)
         self.width = c
         self.features = nn.Sequential(
-            _cbr(3, c), _cbr(c, 2 * c, 2), _cbr(2 * c, 2 * c), _cbr(2 * c, 4 * c, 2)
+            conv_bn_relu(3, c),
+            conv_bn_relu(c, 2 * c, 2),
+            conv_bn_relu(2 * c, 2 * c),
+            conv_bn_relu(2 * c, 4 * c, 2),
         )
         self.fc = nn.Sequential(
             nn.Flatten(),
@@ -210,10 +207,6 @@ def refine_batch(
 
 def fuse_refiner(refiner: BoxRefiner) -> BoxRefiner:
     """Fold the refiner's BatchNorms into its convolutions (eval mode, same outputs)."""
-    from torch.nn.utils.fusion import fuse_conv_bn_eval
-
     fused = copy.deepcopy(refiner).eval()
-    for block in fused.features:
-        block[0] = fuse_conv_bn_eval(block[0], block[1])
-        block[1] = nn.Identity()
+    fold_batchnorm(fused.features)
     return fused.to(memory_format=torch.channels_last)
