@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -517,7 +518,8 @@ def test_refiner_windows_round_trip_and_sample_pixels() -> None:
 
 
 def test_refiner_results_do_not_depend_on_the_other_boxes() -> None:
-    """Chunks of fixed size: a crop's output is bit-identical alone or among many."""
+    """Chunks of fixed size: a crop's output is bit-identical alone or among many, its chunk
+    run alone or beside another."""
     from agents.perception.centernet import load_weights
     from agents.perception.refine import CHUNK, fuse_refiner, run_refiner
 
@@ -529,6 +531,8 @@ def test_refiner_results_do_not_depend_on_the_other_boxes() -> None:
     many = run_refiner(fused, crops)
     for i in (0, CHUNK - 1, CHUNK, 2 * CHUNK + 4):
         assert np.array_equal(run_refiner(fused, crops[i : i + 1])[0], many[i])
+    with ThreadPoolExecutor(2) as pool:  # chunks side by side: the same bits
+        assert np.array_equal(run_refiner(fused, crops, pool), many)
     with torch.inference_mode():
         plain = refiner(crops[:8]).numpy()
     assert np.allclose(plain, many[:8], atol=1e-4)  # BatchNorm folding keeps the outputs
@@ -545,6 +549,26 @@ def test_refiner_improves_localisation_of_the_real_model() -> None:
     a, b = with_ref["within_60m"], dense["clear"]["within_60m"]
     assert a["ap50"] > b["ap50"] + 0.02, (a, b)
     assert a["mean_iou"] > b["mean_iou"], (a, b)
+
+
+def test_operating_threshold_keeps_what_evaluation_counts() -> None:
+    """At its operating threshold the detector returns exactly the boxes that evaluation counts
+    there: those of a run down to the AP floor whose refined score reaches the threshold (a
+    box the dense head scores below the threshold can be raised above it by the refiner)."""
+    from agents.perception.evaluate import AP_SCORE_FLOOR
+
+    torch.set_num_threads(2)
+    frames = evaluation_set([0, 3], None, 4)
+    images = np.stack([f.image for f in frames])
+    op = TinyCenterNetDetector(precision="fp32")
+    low = TinyCenterNetDetector(precision="fp32", score_threshold=AP_SCORE_FLOOR)
+    n_boxes = 0
+    for a, b in zip(op.detect(images), low.detect(images), strict=True):
+        keep = b.scores >= op.score_threshold
+        assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px[keep])
+        assert np.array_equal(a.scores, b.scores[keep])
+        n_boxes += len(a.scores)
+    assert n_boxes > 0
 
 
 def test_weights_without_a_refiner(tmp_path) -> None:

@@ -17,6 +17,7 @@ from agents.perception.refine import (
     CROP_COLS,
     CROP_ROWS,
     MAX_HEIGHT_PX,
+    RESCORE_WEIGHT,
     WINDOW_PAD_PX,
     WINDOW_SCALE,
 )
@@ -74,17 +75,17 @@ def _refiner_text(info: dict | None) -> str:
 ## Box refiner
 A second stage (`agents/perception/refine.py`): each detection shorter than
 {MAX_HEIGHT_PX:g} px is re-read from the image in a window {WINDOW_SCALE} x its height
-+ {WINDOW_PAD_PX:g} px tall (half as wide), sampled {CROP_ROWS} x {CROP_COLS}; a small CNN
-(widths {c["width"]}/{2 * c["width"]}/{4 * c["width"]}, one hidden layer of 128) regresses the
-pedestrian's box in window units and the probability that the window holds one; the score
-becomes the geometric mean of the two. Trained in float32 on {c["frames"]} frames of
-training stream {c["seed"] + c["stream_offset"]} (scenes the dense network never saw): the
-dense network's detections (score >= {c["det_threshold"]}) that overlap a pedestrian by
-IoU >= {c["pos_iou"]} learn its box, those that overlap nothing (IoU < {c["neg_iou"]}) learn
-"none", and every pedestrian enters once more with a jittered box; {info["samples"]} windows
-({info["positives"]} with a pedestrian), AdamW lr {c["lr"]} cosine, batch {c["batch"]},
-{info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE, random flips; {info["train_s"]} s
-(of which data {info["data_s"]} s) on {c["threads"]} thread(s).
++ {WINDOW_PAD_PX:g} px tall, {CROP_COLS / CROP_ROWS:g} x as wide, sampled {CROP_ROWS} x {CROP_COLS}
+(rows x columns); a small CNN (widths {c["width"]}/{2 * c["width"]}/{4 * c["width"]}, one
+hidden layer of 128) regresses the pedestrian's box in window units and the probability that
+the window holds one; the score becomes the geometric mean of the two. Trained in float32 on
+{c["frames"]} frames of training stream {c["seed"] + c["stream_offset"]} (scenes the dense
+network never saw): the dense network's detections (score >= {c["det_threshold"]}) that
+overlap a pedestrian by IoU >= {c["pos_iou"]} learn its box, those that overlap nothing
+(IoU < {c["neg_iou"]}) learn "none", and every pedestrian enters once more with a jittered
+box; {info["samples"]} windows ({info["positives"]} with a pedestrian), AdamW lr {c["lr"]}
+cosine, batch {c["batch"]}, {info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE,
+random flips; {info["train_s"]} s (of which data {info["data_s"]} s) on {c["threads"]} thread(s).
 """
 
 
@@ -148,7 +149,8 @@ def write_model_card(
     refiner = _refiner_text(train_info.get("refiner"))
     refined = (
         f"; boxes under {MAX_HEIGHT_PX:g} px then go through the box refiner (below) and box "
-        "NMS runs again"
+        "NMS runs again (decoding keeps every box whose refined score can still reach the "
+        f"threshold: score >= threshold^{1 / (1 - RESCORE_WEIGHT):g})"
         if refiner
         else ""
     )

@@ -14,7 +14,7 @@ from torch import nn
 
 from agents.perception.detector import Detections, Detector, nms_xyxy
 from agents.perception.layers import conv_bn_relu, fold_batchnorm
-from agents.perception.refine import BoxRefiner, fuse_refiner, refine_batch
+from agents.perception.refine import BoxRefiner, candidate_threshold, fuse_refiner, refine_batch
 
 STRIDE = 4
 DEFAULT_WIDTHS = (12, 24, 48)
@@ -303,6 +303,17 @@ class TinyCenterNetDetector(Detector):
         self._pool: ThreadPoolExecutor | None = None
         self._pool_size = 0
 
+    def _workers(self, workers: int) -> ThreadPoolExecutor | None:
+        """A pool of at least ``workers`` threads (None for fewer than two)."""
+        if workers < 2:
+            return None
+        if self._pool is None or self._pool_size < workers:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False)
+            self._pool = ThreadPoolExecutor(workers, thread_name_prefix="tinycenternet")
+            self._pool_size = workers
+        return self._pool
+
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         with (
             torch.inference_mode(),
@@ -326,20 +337,19 @@ class TinyCenterNetDetector(Detector):
             # AVX-512 Xeon). Boxes are identical (outputs do not depend on the batch size or
             # the thread count). Decoding stays on this thread (in the workers it was no
             # faster: numpy NMS holds the GIL).
-            if self._pool is None or self._pool_size < workers:
-                if self._pool is not None:
-                    self._pool.shutdown(wait=False)
-                self._pool = ThreadPoolExecutor(workers, thread_name_prefix="tinycenternet")
-                self._pool_size = workers
+            pool = self._workers(workers)
+            assert pool is not None
             threads = torch.get_num_threads()
             torch.set_num_threads(1)
             try:
-                out = torch.cat(list(self._pool.map(self._forward, torch.tensor_split(x, workers))))
+                out = torch.cat(list(pool.map(self._forward, torch.tensor_split(x, workers))))
             finally:
                 torch.set_num_threads(threads)
-        dets = decode(out, self.score_threshold, self.nms_iou, h, w)
         if self.refiner is None:
-            return dets
+            return decode(out, self.score_threshold, self.nms_iou, h, w)
+        # refining can raise a score: decode down to the lowest score that can still reach the
+        # threshold (the operating point is then the one `eval-detector` reports)
+        dets = decode(out, candidate_threshold(self.score_threshold), self.nms_iou, h, w)
         boxes, scores = refine_batch(
             self.refiner,
             x,
@@ -347,6 +357,7 @@ class TinyCenterNetDetector(Detector):
             [d.scores for d in dets],
             h,
             w,
+            self._workers(torch.get_num_threads()) if self.split_batch else None,
         )
         results = []
         for b, s in zip(boxes, scores, strict=True):

@@ -16,6 +16,7 @@ batch holds (distributed runs give the same boxes as one process).
 from __future__ import annotations
 
 import copy
+from concurrent.futures import Executor
 
 import numpy as np
 import torch
@@ -137,26 +138,41 @@ def crop_windows(image: torch.Tensor, win: np.ndarray) -> torch.Tensor:
     return crop_windows_batch(image[None], [win])
 
 
-def run_refiner(refiner: BoxRefiner, crops: torch.Tensor) -> np.ndarray:
-    """(n, 3, R, C) crops -> (n, 5) outputs, ``CHUNK`` crops per call (zero-padded)."""
+def run_refiner(
+    refiner: BoxRefiner, crops: torch.Tensor, pool: Executor | None = None
+) -> np.ndarray:
+    """(n, 3, R, C) crops -> (n, 5) outputs, ``CHUNK`` crops per call (zero-padded).
+
+    With ``pool`` (a thread pool), the chunks run side by side, each on one intra-op thread:
+    the outputs are the same bit for bit (each chunk's arithmetic does not change).
+    """
     n = int(crops.shape[0])
-    outs = []
+    parts = []
+    for i in range(0, n, CHUNK):
+        part = crops[i : i + CHUNK]
+        k = int(part.shape[0])
+        if k < CHUNK:
+            part = torch.cat([part, part.new_zeros((CHUNK - k, *part.shape[1:]))])
+        parts.append((part.contiguous(memory_format=torch.channels_last), k))
+    if not parts:
+        return np.zeros((0, 5), np.float32)
+
+    def one(part_k: tuple[torch.Tensor, int]) -> torch.Tensor:
+        with torch.inference_mode():  # thread-local: entered in the worker
+            return refiner(part_k[0])[: part_k[1]].float()
+
     threads = torch.get_num_threads()
     # one intra-op thread: with two, oneDNN's sums for these small layers came out in another
     # order (a box 1e-6 off), and a distributed worker (one thread) must give the same boxes
     torch.set_num_threads(1)
     try:
-        with torch.inference_mode():
-            for i in range(0, n, CHUNK):
-                part = crops[i : i + CHUNK]
-                k = int(part.shape[0])
-                if k < CHUNK:
-                    part = torch.cat([part, part.new_zeros((CHUNK - k, *part.shape[1:]))])
-                part = part.contiguous(memory_format=torch.channels_last)
-                outs.append(refiner(part)[:k].float())
+        if pool is not None and len(parts) > 1:
+            outs = list(pool.map(one, parts))
+        else:
+            outs = [one(p) for p in parts]
     finally:
         torch.set_num_threads(threads)
-    return torch.cat(outs).numpy() if outs else np.zeros((0, 5), np.float32)
+    return torch.cat(outs).numpy()
 
 
 def refine_batch(
@@ -166,6 +182,7 @@ def refine_batch(
     scores: list[np.ndarray],
     height: int,
     width: int,
+    pool: Executor | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Refine the boxes shorter than ``MAX_HEIGHT_PX`` of a batch of images; rescore them.
 
@@ -174,6 +191,7 @@ def refine_batch(
         images: (B, 3, H', W') float in [0, 1] (H' >= H, W' >= W: padding is cut off).
         boxes: per image (n, 4) x1, y1, x2, y2 in px; scores: per image (n,).
         height, width: the images' size H, W before padding (px).
+        pool: threads to run the refiner's chunks side by side (``run_refiner``).
 
     Returns:
         Per image the new boxes (clipped to the image) and scores; taller boxes unchanged.
@@ -185,7 +203,7 @@ def refine_batch(
     wins = [windows_px(b[m]) for b, m in zip(boxes, small, strict=True)]
     if not any(len(win) for win in wins):
         return boxes, scores
-    out = run_refiner(refiner, crop_windows_batch(images[:, :, :h, :w], wins))
+    out = run_refiner(refiner, crop_windows_batch(images[:, :, :h, :w], wins), pool)
     k = 0
     for b, s, m, win in zip(boxes, scores, small, wins, strict=True):
         n = len(win)
@@ -203,6 +221,17 @@ def refine_batch(
             np.float32
         )
     return boxes, scores
+
+
+def candidate_threshold(score_threshold: float) -> float:
+    """The lowest detector score whose refined score can still reach ``score_threshold``.
+
+    A refined score is ``score^(1 - w) * p^w`` with ``p <= 1``, so a box scoring below
+    ``score_threshold^(1 / (1 - w))`` can never reach the threshold, and one above it may. Decoding
+    down to this score before refining gives exactly the boxes that decoding everything and
+    thresholding the refined scores would (NMS is greedy in score order).
+    """
+    return float(score_threshold) ** (1.0 / (1.0 - RESCORE_WEIGHT))
 
 
 def fuse_refiner(refiner: BoxRefiner) -> BoxRefiner:
