@@ -22,9 +22,10 @@ WEIGHTS_PATH = (
 )
 
 DEFAULT_EVAL_SEEDS = "0-11"
-# kept in step with agents.perception.train.TrainConfig.steps and
+# kept in step with agents.perception.train.TrainConfig.steps, RefinerConfig.time_budget_s and
 # agents.perception.centernet.OPERATING_THRESHOLD (tests/test_detector.py checks):
 DEFAULT_TRAIN_STEPS = 5500
+REFINER_BUDGET_S = 2700.0
 OPERATING_THRESHOLD = 0.5
 
 
@@ -86,7 +87,7 @@ def train_detector_command(
         typer.Option(
             min=1.0, help="Stop the box refiner's stage (data and training) after this many s."
         ),
-    ] = 900.0,
+    ] = REFINER_BUDGET_S,
     eval_seeds: Annotated[
         str, typer.Option(help="Held-out seeds for the model card.")
     ] = DEFAULT_EVAL_SEEDS,

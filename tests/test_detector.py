@@ -248,9 +248,10 @@ def test_cli_weights_path_matches_the_package() -> None:
     from mavsim import detector_cli
 
     assert detector_cli.WEIGHTS_PATH == WEIGHTS_PATH
-    from agents.perception.train import TrainConfig
+    from agents.perception.train import RefinerConfig, TrainConfig
 
     assert detector_cli.DEFAULT_TRAIN_STEPS == TrainConfig().steps
+    assert detector_cli.REFINER_BUDGET_S == RefinerConfig().time_budget_s
     from agents.perception.centernet import OPERATING_THRESHOLD
 
     assert detector_cli.OPERATING_THRESHOLD == OPERATING_THRESHOLD

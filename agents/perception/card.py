@@ -21,7 +21,7 @@ from agents.perception.refine import (
     WINDOW_PAD_PX,
     WINDOW_SCALE,
 )
-from agents.perception.train import TrainConfig
+from agents.perception.train import RefinerConfig, TrainConfig
 
 
 def _num(value: float | None) -> str:
@@ -162,10 +162,10 @@ Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Rege
 `--time-budget-s` cut-off, 1800 s by default, stops a slower machine early: the steps done are
 below). The box refiner alone, on the dense network already in the file:
 `mavsim train-detector --refiner-only --seed {cfg["seed"]} --out {path.name}` (its own
-`--refiner-budget-s`, 900 s by default; the time it took is below). bf16 training needs
-a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other weights), and slower: about
-0.8 s a step on a 2-core AVX-512 Xeon without either, so that the 1800 s budget stops it near
-2200 of the 5500 steps.
+`--refiner-budget-s`, {RefinerConfig().time_budget_s:g} s by default; the time it took is
+below). bf16 training needs a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other
+weights), and slower: about 0.8 s a step on a 2-core AVX-512 Xeon without either, so that the
+1800 s budget stops it near 2200 of the 5500 steps.
 
 ## Model
 CenterNet-style, from scratch: {arch};

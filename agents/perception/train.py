@@ -295,8 +295,8 @@ class RefinerConfig:
     """
 
     seed: int = 0
-    frames: int = 13200
-    steps: int = 4500
+    frames: int = 26400
+    steps: int = 9000
     batch: int = 256
     lr: float = 2e-3
     weight_decay: float = 1e-4
@@ -310,7 +310,7 @@ class RefinerConfig:
     jitter_log_size: tuple[float, float] = (0.2, 0.12)  # w, h
     stream_offset: int = 7
     threads: int = 2
-    time_budget_s: float = 900.0
+    time_budget_s: float = 2700.0
 
 
 def refiner_samples(
