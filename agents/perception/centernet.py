@@ -361,7 +361,9 @@ class TinyCenterNetDetector(Detector):
         )
         results = []
         for b, s in zip(boxes, scores, strict=True):
-            keep = s >= self.score_threshold  # a refined score can fall below the threshold
+            # decoded down to the candidate cut: drop what is still under the threshold (a
+            # refined score that stayed low, or a tall box the refiner does not touch)
+            keep = s >= self.score_threshold
             b, s = b[keep], s[keep]
             # NMS again: refined boxes of one pedestrian now overlap, rescored in a new order
             kept = nms_xyxy(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
