@@ -6,6 +6,7 @@ detector produced and the ego's report of what it did (``agents.behaviour.ego.Eg
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -109,7 +110,19 @@ def think(
     wanted = [behaviours[a].images_to_detect(obs[a], infos[a]) for a in agents]
     batch = [im for w in wanted for im in w]
     c1 = time.perf_counter()
-    dets = detector.detect(batch) if batch else []
+    if batch and getattr(detector, "uses_blur", False):
+        # each camera's motion blur (metadata a blur-aware detector takes; NaN: unknown)
+        blur: list[float] = []
+        for a, w in zip(agents, wanted, strict=True):
+            b = (
+                behaviours[a].blur_of_images(obs[a])
+                if hasattr(behaviours[a], "blur_of_images")
+                else None
+            )
+            blur += list(b) if b is not None and len(b) == len(w) else [math.nan] * len(w)
+        dets = detector.detect(batch, blur_px=blur)
+    else:
+        dets = detector.detect(batch) if batch else []
     c2 = time.perf_counter()
     per_agent: dict[str, list[Any]] = {}
     i = 0

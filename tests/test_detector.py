@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -527,15 +528,18 @@ def test_refiner_results_do_not_depend_on_the_other_boxes() -> None:
     _, refiner = load_weights()
     assert refiner is not None, "the shipped weights carry a box refiner"
     fused = fuse_refiner(refiner)
-    crops = torch.rand(2 * CHUNK + 5, 3, 32, 16, generator=torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(0)
+    crops = torch.rand(2 * CHUNK + 5, 3, 32, 16, generator=gen)
     crops = (crops * 255).round() / 255
-    many = run_refiner(fused, crops)
+    blur = (torch.rand(len(crops), generator=gen) * 0.4).numpy() if refiner.blur_input else None
+    many = run_refiner(fused, crops, blur=blur)
     for i in (0, CHUNK - 1, CHUNK, 2 * CHUNK + 4):
-        assert np.array_equal(run_refiner(fused, crops[i : i + 1])[0], many[i])
+        one = None if blur is None else blur[i : i + 1]
+        assert np.array_equal(run_refiner(fused, crops[i : i + 1], blur=one)[0], many[i])
     with ThreadPoolExecutor(2) as pool:  # chunks side by side: the same bits
-        assert np.array_equal(run_refiner(fused, crops, pool), many)
+        assert np.array_equal(run_refiner(fused, crops, pool, blur), many)
     with torch.inference_mode():
-        plain = refiner(crops[:8]).numpy()
+        plain = refiner(crops[:8], None if blur is None else torch.from_numpy(blur[:8])).numpy()
     assert np.allclose(plain, many[:8], atol=1e-4)  # BatchNorm folding keeps the outputs
 
 
@@ -592,17 +596,19 @@ def test_train_refiner_small_run_saves_and_loads(tmp_path) -> None:
 
     model = load_model()
     cfg = RefinerConfig(frames=22, steps=3, batch=16)
-    crops, boxes, labels = refiner_samples(model, cfg)
+    crops, boxes, labels, blur = refiner_samples(model, cfg)
     again = refiner_samples(model, cfg)
     assert crops.dtype == np.uint8 and crops.shape[0] == boxes.shape[0] == labels.shape[0] > 20
     assert np.array_equal(crops, again[0]) and np.array_equal(boxes, again[1])
     assert labels.any() and not labels.all()
+    # the frames' camera blur, as a fraction of each window's width: some blurred, all < 1
+    assert blur.shape == labels.shape and (blur >= 0).all() and (blur < 1).all() and blur.any()
     refiner, info = train_refiner(model, cfg)
     assert info["steps_done"] == 3 and np.isfinite(info["history"][-1]["loss"])
     path = tmp_path / "with_refiner.pt"
     save_model(model, path, refiner)
     _, loaded = load_weights(path)
-    assert loaded is not None and loaded.width == cfg.width
+    assert loaded is not None and loaded.width == cfg.width and loaded.blur_input
 
 
 def test_refiner_only_needs_the_training_record(tmp_path, capsys) -> None:
@@ -646,3 +652,20 @@ def test_a_broken_refiner_entry_names_the_path(tmp_path) -> None:
     torch.save(blob, path)
     with pytest.raises(WeightsError, match="lacks state_dict"):
         TinyCenterNetDetector(path)
+
+
+@pytest.mark.parametrize(
+    ("blur", "fragment"),
+    [
+        ([1.0], "one value per image (2)"),
+        ([1.0, -2.0], "in [0, 256] px"),
+        ([1.0, 1e6], "in [0, 256] px"),
+        (["x", "y"], "must be numbers"),
+    ],
+)
+def test_bad_blur_metadata_is_a_clear_error(detector, blur, fragment: str) -> None:
+    from agents.perception.detector import DetectorInputError
+
+    with pytest.raises(DetectorInputError, match=re.escape(fragment)):
+        detector.detect(np.zeros((2, 64, 96, 3), np.uint8), blur_px=blur)
+

@@ -229,3 +229,4 @@ def test_summary_reports_the_visual_range_extension(proposed):
     assert vr["cooperative"] >= vr["ego"] > 0
     assert vr["extension"] == pytest.approx(vr["cooperative"] - vr["ego"], abs=0.02)
     assert vr["extension"] > 0
+

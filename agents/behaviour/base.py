@@ -12,7 +12,9 @@ from typing import Any
 import numpy as np
 
 from agents.perception.detector import Detections
+from mavsim.env.spaces import STATE_FIELDS
 from mavsim.scene.schema import Scene
+from mavsim.sensors.camera import blur_length_px
 from mavsim.world.world import CameraPose
 
 
@@ -41,6 +43,17 @@ class AgentBehaviour(ABC):
     ) -> dict[str, Any]:
         """The action (a sample of the env's action space) given the detections of the images
         asked for, in the same order."""
+
+    def blur_of_images(self, obs: dict[str, Any]) -> list[float] | None:
+        """The motion blur (px) of each image the last ``images_to_detect`` returned, as the
+        cameras know it (NaN where unknown); None: unknown for all. The detector estimates what
+        is unknown from the pixels."""
+        return None
+
+    def own_blur_px(self, obs: dict[str, Any]) -> float:
+        """This agent's camera blur now (px), from its observed speed and the scene's camera."""
+        speed_mps = float(obs["state"][STATE_FIELDS.index("speed_mps")])
+        return float(blur_length_px(self.scene.camera, speed_mps))
 
     def own_pose(self, obs: dict[str, Any]) -> CameraPose:
         """This agent's camera pose from its observed state and the scene's camera mount."""

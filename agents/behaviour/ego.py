@@ -34,6 +34,7 @@ from agents.selection.solve import evaluate as evaluate_selection
 from mavsim.env.roi import in_roi
 from mavsim.env.spaces import MAX_BOXES, pack_boxes
 from mavsim.scene.schema import Scene
+from mavsim.sensors.camera import blur_length_px
 from mavsim.world.world import CameraPose
 from transport.frames import assemble_frame
 from transport.messages import Detections as DetectionsMessage
@@ -75,6 +76,7 @@ class EgoAgent(AgentBehaviour):
         self.selected: tuple[str, ...] = ()
         self.last = EgoStep()
         self._frames: list[tuple[str, list[FrameChunk]]] = []
+        self._blur: list[float] = []
 
     # ---- trigger ----------------------------------------------------------------------------
     def wants_help(self) -> bool:
@@ -91,11 +93,20 @@ class EgoAgent(AgentBehaviour):
         self._frames = self._collect_frames(info.get("inbox", []))
         cam = self.scene.camera
         self.last = EgoStep()
+        self._blur = [self.own_blur_px(obs)]
         for sender, chunks in self._frames:
             image, _rows = assemble_frame(chunks, cam.height_px, cam.width_px)
             self.last.helper_frames[sender] = image
             images.append(image)
+            # a helper's blur from the speed it volunteered with (unknown: NaN, estimated)
+            vol = self.volunteers.get(sender)
+            self._blur.append(
+                math.nan if vol is None else float(blur_length_px(cam, vol.speed_mps))
+            )
         return images
+
+    def blur_of_images(self, obs: dict[str, Any]) -> list[float] | None:
+        return list(self._blur)
 
     def act(
         self, obs: dict[str, Any], info: dict[str, Any], detections: list[Detections]

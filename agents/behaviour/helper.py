@@ -26,6 +26,9 @@ class HelperAgent(AgentBehaviour):
             return [obs["image"]]
         return []
 
+    def blur_of_images(self, obs: dict[str, Any]) -> list[float] | None:
+        return [self.own_blur_px(obs)]
+
     def act(
         self, obs: dict[str, Any], info: dict[str, Any], detections: list[Detections]
     ) -> dict[str, Any]:

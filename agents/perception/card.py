@@ -71,6 +71,16 @@ def _refiner_text(info: dict | None) -> str:
     if not info:
         return ""
     c = info["config"]
+    blur = (
+        """
+The frame's motion blur goes in too: the camera's own (k px, from speed x exposure: metadata
+that `detect(images, blur_px=...)` takes and the episode passes; estimated from the pixels
+where unknown, `agents/perception/blur.py`) widens each window by k - 1 px, the hidden layer
+also sees (k - 1) / window width, and the refiner places the smear's box (half a pixel right
+of the figure for an even k, taken off after)."""
+        if c.get("blur_input")
+        else ""
+    )
     return f"""
 ## Box refiner
 A second stage (`agents/perception/refine.py`): each detection shorter than
@@ -85,7 +95,8 @@ overlap a pedestrian by IoU >= {c["pos_iou"]} learn its box, those that overlap 
 (IoU < {c["neg_iou"]}) learn "none", and every pedestrian enters once more with a jittered
 box; {info["samples"]} windows ({info["positives"]} with a pedestrian), AdamW lr {c["lr"]}
 cosine, batch {c["batch"]}, {info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE,
-random flips; {info["train_s"]} s (of which data {info["data_s"]} s) on {c["threads"]} thread(s).
+random flips; {info["train_s"]} s (of which data {info["data_s"]} s) on {c["threads"]}
+thread(s).{blur}
 """
 
 
@@ -192,10 +203,11 @@ on {cfg["threads"]} CPU thread(s), {precision}; CenterNet focal loss + {loss};
 {refiner}
 ## Evaluation
 Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition;
-inference in {inference} (`mavsim eval-detector --precision fp32|bf16` gives the other).
-Ground truth: pedestrians with visible fraction >= {VISIBLE_MIN} inside the image (however far
-or fogged); COCO 101-point AP at IoU 0.5 over all detections scoring >= 0.01; precision /
-recall / F1 / mean IoU at the operating threshold {threshold}. In brackets: the 95 % interval
+inference in {inference} (`mavsim eval-detector --precision fp32|bf16` gives the other), each
+frame with its camera's blur (metadata, as in an episode). Ground truth: pedestrians with
+visible fraction >= {VISIBLE_MIN} inside the image (however far or fogged); COCO 101-point AP at
+IoU 0.5 over all detections scoring >= 0.01; precision / recall / F1 / mean IoU at the operating
+threshold {threshold}. In brackets: the 95 % interval
 of AP over the evaluation scenes resampled with replacement ({BOOTSTRAP_RESAMPLES} draws), the
 spread another set of {len(eval_seeds)} scenes would give.
 

@@ -12,9 +12,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from agents.perception.blur import estimate_blur_px
 from agents.perception.detector import Detections, Detector, nms_xyxy
 from agents.perception.layers import conv_bn_relu, fold_batchnorm
 from agents.perception.refine import BoxRefiner, candidate_threshold, fuse_refiner, refine_batch
+from mavsim.sensors.camera import blur_kernel_px
 
 STRIDE = 4
 DEFAULT_WIDTHS = (12, 24, 48)
@@ -188,11 +190,12 @@ def load_weights(
     if ref is not None:
         if not isinstance(ref, dict) or "state_dict" not in ref or "width" not in ref:
             raise WeightsError(f"{p}: the refiner entry lacks state_dict/width")
-        refiner = BoxRefiner(int(ref["width"]))
+        refiner = BoxRefiner(int(ref["width"]), bool(ref.get("blur_input", False)))
         _load_state(
             refiner,
             ref["state_dict"],
-            f"{p}: refiner weights do not fit BoxRefiner({refiner.width})",
+            f"{p}: refiner weights do not fit BoxRefiner({refiner.width}, blur_input="
+            f"{refiner.blur_input})",
         )
         refiner.eval()
     return model.eval(), refiner
@@ -220,7 +223,11 @@ def save_model(
         "state_dict": model.state_dict(),
     }
     if refiner is not None:
-        blob["refiner"] = {"width": refiner.width, "state_dict": refiner.state_dict()}
+        blob["refiner"] = {
+            "width": refiner.width,
+            "blur_input": refiner.blur_input,
+            "state_dict": refiner.state_dict(),
+        }
     torch.save(blob, p)
 
 
@@ -295,6 +302,7 @@ class TinyCenterNetDetector(Detector):
         self.refiner = (
             fuse_refiner(refiner) if refiner is not None and refine is not False else None
         )
+        self.uses_blur = self.refiner is not None and self.refiner.blur_input
         self.threads = threads
         if precision == "auto":
             precision = "bf16" if bf16_supported() else "fp32"
@@ -321,7 +329,7 @@ class TinyCenterNetDetector(Detector):
         ):
             return self.model(x).float()
 
-    def _detect(self, batch: np.ndarray) -> list[Detections]:
+    def _detect(self, batch: np.ndarray, blur_px: np.ndarray | None = None) -> list[Detections]:
         if self.threads:
             torch.set_num_threads(self.threads)
         n, h, w, _ = batch.shape
@@ -350,6 +358,15 @@ class TinyCenterNetDetector(Detector):
         # refining can raise a score: decode down to the lowest score that can still reach the
         # threshold (the operating point is then the one `eval-detector` reports)
         dets = decode(out, candidate_threshold(self.score_threshold), self.nms_iou, h, w)
+        kernel = None
+        if self.refiner.blur_input:  # the camera's blur where given, else estimated from pixels
+            if blur_px is None:
+                kernel = estimate_blur_px(batch)
+            else:
+                unknown = np.isnan(blur_px)
+                kernel = blur_kernel_px(np.where(unknown, 0.0, blur_px))
+                if unknown.any():
+                    kernel[unknown] = estimate_blur_px(batch[unknown])
         boxes, scores = refine_batch(
             self.refiner,
             x,
@@ -358,6 +375,7 @@ class TinyCenterNetDetector(Detector):
             h,
             w,
             self._workers(torch.get_num_threads()) if self.split_batch else None,
+            kernel,
         )
         results = []
         for b, s in zip(boxes, scores, strict=True):

@@ -42,6 +42,8 @@ class LabelledFrame:
         distance_m: (n,) their distances.
         ignore: (m, 4) boxes of partly visible pedestrians (neither positives nor negatives).
         fog_mor_m: the frame's fog optical range (None: clear).
+        blur_px: the camera's motion-blur length (px), metadata the camera knows (speed x
+            exposure), not a label.
     """
 
     image: np.ndarray
@@ -49,6 +51,7 @@ class LabelledFrame:
     distance_m: np.ndarray
     ignore: np.ndarray
     fog_mor_m: float | None
+    blur_px: float = 0.0
 
 
 @lru_cache(maxsize=1)
@@ -96,6 +99,7 @@ def label_frame(frame: Frame, fog_mor_m: float | None, train: bool) -> LabelledF
         gt.distance_m[positive],
         gt.box_xyxy_px[ignore].astype(np.float32),
         fog_mor_m,
+        float(frame.blur_px),
     )
 
 

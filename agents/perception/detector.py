@@ -11,6 +11,7 @@ import numpy as np
 PEDESTRIAN = 0
 CLASS_NAMES: tuple[str, ...] = ("pedestrian",)
 MAX_IMAGE_SIDE_PX = 4096
+MAX_BLUR_INPUT_PX = 256.0  # the longest motion blur ``detect`` accepts as camera metadata
 
 
 class DetectorInputError(ValueError):
@@ -101,13 +102,43 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
 
 
+def as_blur(blur_px: float | Sequence[float] | np.ndarray | None, n: int) -> np.ndarray | None:
+    """Validate per-image motion-blur lengths (px) into a (n,) float64 array (None stays None;
+    NaN marks an image whose blur is unknown).
+
+    Raises:
+        DetectorInputError: not one value in [0, MAX_BLUR_INPUT_PX] (or NaN) per image.
+    """
+    if blur_px is None:
+        return None
+    try:
+        blur = np.asarray(blur_px, np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise DetectorInputError(f"blur_px must be numbers (px), got {blur_px!r}") from None
+    if np.ndim(blur_px) == 0:
+        blur = np.full(n, float(blur[0]))
+    if blur.shape != (n,):
+        raise DetectorInputError(f"blur_px needs one value per image ({n}), got {blur.size}")
+    known = blur[~np.isnan(blur)]
+    if not ((known >= 0).all() and (known <= MAX_BLUR_INPUT_PX).all()):
+        raise DetectorInputError(
+            f"blur_px must be in [0, {MAX_BLUR_INPUT_PX:g}] px (NaN: unknown), got {blur.tolist()}"
+        )
+    return blur
+
+
 class Detector(ABC):
     """Pedestrian detector: ``detect(images)`` -> one ``Detections`` per image.
 
     Args:
         score_threshold: operating threshold on scores (0..1).
         nms_iou: IoU above which lower-scored boxes are suppressed.
+
+    A detector whose class sets ``uses_blur`` also takes each image's motion-blur length
+    (camera metadata, ``detect(images, blur_px=...)``); the others ignore it.
     """
+
+    uses_blur = False
 
     def __init__(self, score_threshold: float = 0.35, nms_iou: float = 0.5) -> None:
         if not 0.0 <= score_threshold <= 1.0:
@@ -117,13 +148,29 @@ class Detector(ABC):
         self.score_threshold = float(score_threshold)
         self.nms_iou = float(nms_iou)
 
-    def detect(self, images: np.ndarray | Sequence[np.ndarray]) -> list[Detections]:
-        """Detect pedestrians in a batch (B, H, W, 3) uint8 RGB, or a list of such images."""
+    def detect(
+        self,
+        images: np.ndarray | Sequence[np.ndarray],
+        blur_px: float | Sequence[float] | np.ndarray | None = None,
+    ) -> list[Detections]:
+        """Detect pedestrians in a batch (B, H, W, 3) uint8 RGB, or a list of such images.
+
+        Args:
+            images: the batch.
+            blur_px: each image's horizontal motion-blur length in px, as its camera knows it
+                (speed x exposure: ``mavsim.sensors.camera.blur_length_px``, ``Frame.blur_px``);
+                one number for all. None (or NaN for one image): a detector that uses it
+                estimates it from the pixels.
+        """
         batch = as_batch(images)
+        blur = as_blur(blur_px, batch.shape[0])
         if batch.shape[0] == 0:
             return []
+        if self.uses_blur:
+            return self._detect(batch, blur)  # type: ignore[call-arg]
         return self._detect(batch)
 
     @abstractmethod
     def _detect(self, batch: np.ndarray) -> list[Detections]:
-        """Detect in a validated (B, H, W, 3) uint8 batch."""
+        """Detect in a validated (B, H, W, 3) uint8 batch (with ``uses_blur``, also the
+        validated (B,) blur lengths or None: ``_detect(batch, blur_px)``)."""

@@ -198,6 +198,7 @@ def evaluate_detector(
 
     The detector runs with its score threshold lowered to ``AP_SCORE_FLOOR`` (restored after),
     so that AP sees the whole precision-recall curve; the operating point is its own threshold.
+    Each frame's camera blur (``LabelledFrame.blur_px``) is passed with it, as in an episode.
     """
     from agents.perception.data import EVAL_FOGS, evaluation_set
     from mavsim.scene import parse_scene
@@ -213,7 +214,11 @@ def evaluate_detector(
             groups = [s for s, fs in zip(seeds, per_seed, strict=True) for _ in fs]
             dets: list[Detections] = []
             for i in range(0, len(frames), batch):
-                dets += detector.detect(np.stack([f.image for f in frames[i : i + batch]]))
+                part = frames[i : i + batch]
+                # the camera's blur goes with its frames, as in an episode (metadata, not labels)
+                dets += detector.detect(
+                    np.stack([f.image for f in part]), blur_px=[f.blur_px for f in part]
+                )
             report[name] = {
                 "fog_mor_m": mor,
                 "frames": len(frames),

@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from agents.perception.blur import blur_centre_shift_px
 from agents.perception.layers import conv_bn_relu, fold_batchnorm
 
 CROP_ROWS = 32  # window samples, rows
@@ -38,37 +39,60 @@ DEFAULT_WIDTH = 16
 
 class BoxRefiner(nn.Module):
     """Window crops (n, 3, CROP_ROWS, CROP_COLS) in [0, 1] -> (n, 5): box x1, y1, x2, y2 in
-    window units (window centre 0, window size 1) and a pedestrian logit."""
+    window units (window centre 0, window size 1) and a pedestrian logit.
 
-    def __init__(self, width: int = DEFAULT_WIDTH) -> None:
+    With ``blur_input`` the hidden layer also sees each window's motion blur as a fraction of
+    its width (``blur_feature``): the smear of a figure ``w`` px wide is ``w + k - 1`` px wide,
+    and knowing ``k`` tells the two apart.
+    """
+
+    def __init__(self, width: int = DEFAULT_WIDTH, blur_input: bool = False) -> None:
         super().__init__()
         c = int(width)
         self.width = c
+        self.blur_input = bool(blur_input)
         self.features = nn.Sequential(
             conv_bn_relu(3, c),
             conv_bn_relu(c, 2 * c, 2),
             conv_bn_relu(2 * c, 2 * c),
             conv_bn_relu(2 * c, 4 * c, 2),
         )
+        n_in = 4 * c * (CROP_ROWS // 4) * (CROP_COLS // 4) + int(self.blur_input)
         self.fc = nn.Sequential(
             nn.Flatten(),
-            nn.Linear(4 * c * (CROP_ROWS // 4) * (CROP_COLS // 4), 128),
+            nn.Linear(n_in, 128),
             nn.ReLU(inplace=True),
             nn.Linear(128, 5),
         )
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.fc(self.features(x))
+    def forward(self, x: torch.Tensor, blur: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.fc[0](self.features(x))
+        if self.blur_input:
+            if blur is None:
+                raise ValueError("this refiner takes each window's blur feature (blur=...)")
+            h = torch.cat([h, blur.reshape(-1, 1).to(h.dtype)], 1)
+        return self.fc[1:](h)
 
 
-def windows_px(boxes: np.ndarray) -> np.ndarray:
-    """(n, 4) boxes x1, y1, x2, y2 -> (n, 4) windows: centre x, centre y, width, height (px)."""
+def blur_feature(win: np.ndarray, blur_px: np.ndarray) -> np.ndarray:
+    """(n,) the refiner's blur input: the smear's extra width ``k - 1`` over the window width."""
+    return (np.maximum(np.asarray(blur_px, np.float32) - 1.0, 0.0) / win[:, 2]).astype(np.float32)
+
+
+def windows_px(boxes: np.ndarray, blur_px: np.ndarray | float = 1.0) -> np.ndarray:
+    """(n, 4) boxes x1, y1, x2, y2 -> (n, 4) windows: centre x, centre y, width, height (px).
+
+    A frame blurred ``k`` px (``agents.perception.blur``) widens its windows by ``k - 1`` px,
+    the extra width of a smear over its figure.
+    """
     boxes = np.asarray(boxes, np.float32).reshape(-1, 4)
     cx = 0.5 * (boxes[:, 0] + boxes[:, 2])
     cy = 0.5 * (boxes[:, 1] + boxes[:, 3])
     h = np.maximum(boxes[:, 3] - boxes[:, 1], MIN_BOX_HEIGHT_PX)
     wh = WINDOW_SCALE * h + WINDOW_PAD_PX
-    return np.stack([cx, cy, wh * (CROP_COLS / CROP_ROWS), wh], 1).astype(np.float32)
+    extra = np.maximum(np.asarray(blur_px, np.float32) - 1.0, 0.0)
+    ww = wh * (CROP_COLS / CROP_ROWS) + extra
+    return np.stack([cx, cy, ww, wh], 1).astype(np.float32)
 
 
 def to_window(boxes: np.ndarray, win: np.ndarray) -> np.ndarray:
@@ -139,27 +163,33 @@ def crop_windows(image: torch.Tensor, win: np.ndarray) -> torch.Tensor:
 
 
 def run_refiner(
-    refiner: BoxRefiner, crops: torch.Tensor, pool: Executor | None = None
+    refiner: BoxRefiner,
+    crops: torch.Tensor,
+    pool: Executor | None = None,
+    blur: np.ndarray | None = None,
 ) -> np.ndarray:
     """(n, 3, R, C) crops -> (n, 5) outputs, ``CHUNK`` crops per call (zero-padded).
 
     With ``pool`` (a thread pool), the chunks run side by side, each on one intra-op thread:
-    the outputs are the same bit for bit (each chunk's arithmetic does not change).
+    the outputs are the same bit for bit (each chunk's arithmetic does not change). ``blur``:
+    the (n,) ``blur_feature`` of each crop, for a refiner with ``blur_input``.
     """
     n = int(crops.shape[0])
+    feat = torch.zeros(n) if blur is None else torch.from_numpy(np.asarray(blur, np.float32))
     parts = []
     for i in range(0, n, CHUNK):
-        part = crops[i : i + CHUNK]
+        part, f = crops[i : i + CHUNK], feat[i : i + CHUNK]
         k = int(part.shape[0])
         if k < CHUNK:
             part = torch.cat([part, part.new_zeros((CHUNK - k, *part.shape[1:]))])
-        parts.append((part.contiguous(memory_format=torch.channels_last), k))
+            f = torch.cat([f, f.new_zeros(CHUNK - k)])
+        parts.append((part.contiguous(memory_format=torch.channels_last), f, k))
     if not parts:
         return np.zeros((0, 5), np.float32)
 
-    def one(part_k: tuple[torch.Tensor, int]) -> torch.Tensor:
+    def one(part_k: tuple[torch.Tensor, torch.Tensor, int]) -> torch.Tensor:
         with torch.inference_mode():  # thread-local: entered in the worker
-            return refiner(part_k[0])[: part_k[1]].float()
+            return refiner(part_k[0], part_k[1])[: part_k[2]].float()
 
     threads = torch.get_num_threads()
     # one intra-op thread: with two, oneDNN's sums for these small layers came out in another
@@ -183,6 +213,7 @@ def refine_batch(
     height: int,
     width: int,
     pool: Executor | None = None,
+    blur_px: np.ndarray | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Refine the boxes shorter than ``MAX_HEIGHT_PX`` of a batch of images; rescore them.
 
@@ -192,6 +223,9 @@ def refine_batch(
         boxes: per image (n, 4) x1, y1, x2, y2 in px; scores: per image (n,).
         height, width: the images' size H, W before padding (px).
         pool: threads to run the refiner's chunks side by side (``run_refiner``).
+        blur_px: (B,) each image's blur kernel length in px (``blur_kernel_px`` of the
+            camera's blur, or ``estimate_blur_px``), for a refiner with ``blur_input``
+            (required there; ignored by one without).
 
     Returns:
         Per image the new boxes (clipped to the image) and scores; taller boxes unchanged.
@@ -200,17 +234,27 @@ def refine_batch(
     boxes = [b.astype(np.float32, copy=True) for b in boxes]
     scores = [s.astype(np.float32, copy=True) for s in scores]
     small = [(b[:, 3] - b[:, 1]) < MAX_HEIGHT_PX for b in boxes]
-    wins = [windows_px(b[m]) for b, m in zip(boxes, small, strict=True)]
+    if refiner.blur_input:
+        if blur_px is None or len(blur_px) != len(boxes):
+            raise ValueError("this refiner needs blur_px: one blur length per image")
+        blur = np.asarray(blur_px, np.float32)
+    else:
+        blur = np.ones(len(boxes), np.float32)  # windows as the refiner was trained on
+    wins = [windows_px(b[m], k) for b, m, k in zip(boxes, small, blur, strict=True)]
     if not any(len(win) for win in wins):
         return boxes, scores
-    out = run_refiner(refiner, crop_windows_batch(images[:, :, :h, :w], wins), pool)
+    feats = np.concatenate([blur_feature(win, k) for win, k in zip(wins, blur, strict=True)])
+    crops = crop_windows_batch(images[:, :, :h, :w], wins)
+    out = run_refiner(refiner, crops, pool, feats if refiner.blur_input else None)
     k = 0
-    for b, s, m, win in zip(boxes, scores, small, wins, strict=True):
+    for b, s, m, win, kb in zip(boxes, scores, small, wins, blur, strict=True):
         n = len(win)
         if not n:
             continue
         o, k = out[k : k + n], k + n
         new = from_window(o[:, :4], win)
+        # the refiner places the smear's box; the figure sits half a pixel left of an even one
+        new[:, [0, 2]] -= float(blur_centre_shift_px(kb)) if refiner.blur_input else 0.0
         new[:, [0, 2]] = new[:, [0, 2]].clip(0, w - 1)
         new[:, [1, 3]] = new[:, [1, 3]].clip(0, h - 1)
         bad = (new[:, 2] <= new[:, 0]) | (new[:, 3] <= new[:, 1])  # inside out: keep the old

@@ -311,15 +311,30 @@ class RefinerConfig:
     stream_offset: int = 7
     threads: int = 2
     time_budget_s: float = 2700.0
+    blur_input: bool = True  # windows widened by, and the refiner told, each frame's blur
 
 
 def refiner_samples(
     model: TinyCenterNet, cfg: RefinerConfig
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Window crops (n, 3, R, C) uint8, target boxes in window units (n, 4) and labels (n,)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Window crops (n, 3, R, C) uint8, target boxes in window units (n, 4), labels (n,) and
+    blur features (n,) (``refine.blur_feature``; zeros without ``cfg.blur_input``).
+
+    With ``cfg.blur_input`` each frame's blur is the camera's (``LabelledFrame.blur_px``, the
+    metadata ``detect`` takes) and the targets are the smears' boxes: the figure's, half a pixel
+    to the right for an even blur (``blur_centre_shift_px``).
+    """
+    from agents.perception.blur import blur_centre_shift_px
     from agents.perception.centernet import decode, fuse_batchnorm
     from agents.perception.detector import box_iou
-    from agents.perception.refine import MAX_HEIGHT_PX, crop_windows, to_window, windows_px
+    from agents.perception.refine import (
+        MAX_HEIGHT_PX,
+        blur_feature,
+        crop_windows,
+        to_window,
+        windows_px,
+    )
+    from mavsim.sensors.camera import blur_kernel_px
 
     dense = fuse_batchnorm(model).eval()
     stream = training_stream(cfg.seed + cfg.stream_offset)
@@ -327,14 +342,18 @@ def refiner_samples(
     crops: list[np.ndarray] = []
     boxes: list[np.ndarray] = []
     labels: list[np.ndarray] = []
+    feats: list[np.ndarray] = []
     done = 0
     while done < cfg.frames:
         frames = [next(stream) for _ in range(min(11, cfg.frames - done))]
         done += len(frames)
+        images = np.stack([f.image for f in frames])
         with torch.inference_mode():
-            out = dense(to_tensor(np.stack([f.image for f in frames]))).float()
+            out = dense(to_tensor(images)).float()
+        blurs = blur_kernel_px([f.blur_px if cfg.blur_input else 0.0 for f in frames])
         h_img, w_img = frames[0].image.shape[:2]
-        for f, det in zip(frames, decode(out, cfg.det_threshold, 0.5, h_img, w_img), strict=True):
+        dets = decode(out, cfg.det_threshold, 0.5, h_img, w_img)
+        for f, det, k in zip(frames, dets, blurs, strict=True):
             b = det.boxes_xyxy_px[
                 (det.boxes_xyxy_px[:, 3] - det.boxes_xyxy_px[:, 1]) < MAX_HEIGHT_PX
             ]
@@ -354,12 +373,24 @@ def refiner_samples(
             if n_gt:
                 target[: int(keep.sum())] = f.boxes[match[keep]]
             target[int(keep.sum()) :] = gt
-            win = windows_px(src)
+            if cfg.blur_input:
+                target[:, [0, 2]] += blur_centre_shift_px(k)
+            win = windows_px(src, float(k))
             img = torch.from_numpy(f.image).permute(2, 0, 1).float().div_(255.0)
             crops.append(crop_windows(img, win).mul_(255.0).round_().to(torch.uint8).numpy())
             boxes.append(to_window(target, win))
             labels.append(np.concatenate([pos[keep], np.ones(len(jit), bool)]))
-    return np.concatenate(crops), np.concatenate(boxes), np.concatenate(labels)
+            feats.append(
+                blur_feature(win, np.full(len(win), k))
+                if cfg.blur_input
+                else np.zeros(len(win), np.float32)
+            )
+    return (
+        np.concatenate(crops),
+        np.concatenate(boxes),
+        np.concatenate(labels),
+        np.concatenate(feats),
+    )
 
 
 def _jitter(gt: np.ndarray, rng: np.random.Generator, cfg: RefinerConfig) -> np.ndarray:
@@ -387,14 +418,15 @@ def train_refiner(
 
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    crops, boxes, labels = refiner_samples(model, cfg)
+    crops, boxes, labels, blur = refiner_samples(model, cfg)
     data_s = time.perf_counter() - start
     torch.manual_seed(cfg.seed)
-    refiner = BoxRefiner(cfg.width).to(memory_format=torch.channels_last)
+    refiner = BoxRefiner(cfg.width, cfg.blur_input).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(refiner.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     x_all = torch.from_numpy(crops)
     y_all = torch.from_numpy(boxes)
     l_all = torch.from_numpy(labels.astype(np.float32))
+    b_all = torch.from_numpy(blur)
     gen = torch.Generator().manual_seed(cfg.seed)
     history: list[dict[str, float]] = []
     step = 0
@@ -410,7 +442,7 @@ def train_refiner(
         flip = torch.rand(cfg.batch, generator=gen) < 0.5
         x[flip] = x[flip].flip(-1)
         y[flip] = torch.stack([-y[flip][:, 2], y[flip][:, 1], -y[flip][:, 0], y[flip][:, 3]], 1)
-        out = refiner(x.contiguous(memory_format=torch.channels_last))
+        out = refiner(x.contiguous(memory_format=torch.channels_last), b_all[idx])
         l_box = ((out[:, :4] - y).abs().sum(1) * lab).sum() / lab.sum().clamp(min=1.0)
         l_cls = torch.nn.functional.binary_cross_entropy_with_logits(out[:, 4], lab)
         loss = cfg.box_weight * l_box + l_cls

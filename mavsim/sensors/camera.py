@@ -24,6 +24,12 @@ def blur_length_px(cam: Camera, speed_mps: float | np.ndarray) -> np.ndarray:
     return np.abs(num / den)
 
 
+def blur_kernel_px(blur_px: float | np.ndarray) -> np.ndarray:
+    """The box filter length (px) the renderer smears a frame of blur ``blur_px`` with: the
+    length rounded (half to even), 1 for none (a blur under 1.5 px is not applied)."""
+    return np.maximum(np.round(np.asarray(blur_px, dtype=float)), 1).astype(np.int64)
+
+
 def extinction_per_m(weather: Weather) -> float:
     """beta in 1/m from the meteorological optical range: beta = -ln(threshold) / MOR.
 

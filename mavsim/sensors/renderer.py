@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from mavsim.sensors import raster
-from mavsim.sensors.camera import blur_length_px, rotation_world_to_camera
+from mavsim.sensors.camera import blur_kernel_px, blur_length_px, rotation_world_to_camera
 from mavsim.sensors.raster import SKY_DEPTH_M
 from mavsim.sensors.snapshot import Snapshot, SnapshotBuilder
 from mavsim.world.road import TABLE_STEP_M
@@ -261,7 +261,7 @@ class Renderer:
             seen,
         )
         blur = self.blur_px(speed_mps)
-        k = round(blur)
+        k = int(blur_kernel_px(blur))
         if k > 1:
             image = cv2.blur(image, (k, 1), borderType=cv2.BORDER_REPLICATE)
         if self.noise_pos is not None:
