@@ -231,21 +231,21 @@ def _without_refiner(weights: Path):
     return det
 
 
-def _time_detector(det, imgs: np.ndarray, repeats: int) -> dict:
+def _time_detector(det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> dict:
     """Median batched frames/s (one descheduled burst does not move it), best batch, and the
-    single-image latency percentiles."""
+    single-image latency percentiles; each frame with its camera's blur, as in an episode."""
     batch = imgs.shape[0]
     for _ in range(3):
-        det.detect(imgs)
+        det.detect(imgs, blur_px=blur_px)
     per_batch = []
     for _ in range(repeats):
         t = time.perf_counter()
-        det.detect(imgs)
+        det.detect(imgs, blur_px=blur_px)
         per_batch.append(time.perf_counter() - t)
     lat = []
     for k in range(max(10, repeats)):
         t = time.perf_counter()
-        det.detect(imgs[k % batch])
+        det.detect(imgs[k % batch], blur_px=blur_px[k % batch])
         lat.append(time.perf_counter() - t)
     return {
         "frames_per_s": round(batch / float(np.median(per_batch)), 1),
@@ -275,9 +275,10 @@ def bench_detector_command(
     torch.set_num_threads(threads)
     frames = frames_for_seed(0, 100.0, batch, False)
     imgs = np.stack([f.image for f in frames])
+    blur = np.array([f.blur_px for f in frames])
     result = {
         "benchmark": "detector",
-        **_time_detector(_detector(weights, OPERATING_THRESHOLD, "fp32"), imgs, repeats),
+        **_time_detector(_detector(weights, OPERATING_THRESHOLD, "fp32"), imgs, blur, repeats),
         "precision": "fp32",
         "default_precision": "bf16" if bf16_supported() else "fp32",
         "batch": batch,
@@ -287,11 +288,11 @@ def bench_detector_command(
             "capability": torch.backends.cpu.get_cpu_capability(),
             "native_bf16": bf16_supported(),
         },
-        "fp32_intra_op": _time_detector(_unsplit(weights), imgs, repeats)["frames_per_s"],
-        "fp32_without_refiner": _time_detector(_without_refiner(weights), imgs, repeats)[
+        "fp32_intra_op": _time_detector(_unsplit(weights), imgs, blur, repeats)["frames_per_s"],
+        "fp32_without_refiner": _time_detector(_without_refiner(weights), imgs, blur, repeats)[
             "frames_per_s"
         ],
-        "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, repeats)
+        "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, blur, repeats)
         if bf16_supported()
         else None,
     }

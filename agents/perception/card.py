@@ -18,6 +18,7 @@ from agents.perception.refine import (
     CROP_ROWS,
     MAX_HEIGHT_PX,
     RESCORE_WEIGHT,
+    WINDOW_ASPECT,
     WINDOW_PAD_PX,
     WINDOW_SCALE,
 )
@@ -85,7 +86,7 @@ of the figure for an even k, taken off after)."""
 ## Box refiner
 A second stage (`agents/perception/refine.py`): each detection shorter than
 {MAX_HEIGHT_PX:g} px is re-read from the image in a window {WINDOW_SCALE} x its height
-+ {WINDOW_PAD_PX:g} px tall, {CROP_COLS / CROP_ROWS:g} x as wide, sampled {CROP_ROWS} x {CROP_COLS}
++ {WINDOW_PAD_PX:g} px tall, {WINDOW_ASPECT:g} x as wide, sampled {CROP_ROWS} x {CROP_COLS}
 (rows x columns); a small CNN (widths {c["width"]}/{2 * c["width"]}/{4 * c["width"]}, one
 hidden layer of 128) regresses the pedestrian's box in window units and the probability that
 the window holds one; the score becomes the geometric mean of the two. Trained in float32 on

@@ -30,6 +30,7 @@ CROP_ROWS = 32  # window samples, rows
 CROP_COLS = 16  # window samples, columns
 WINDOW_SCALE = 1.6  # window height = WINDOW_SCALE x box height + WINDOW_PAD_PX
 WINDOW_PAD_PX = 6.0
+WINDOW_ASPECT = 0.5  # window width / height (before a blurred frame widens it)
 MIN_BOX_HEIGHT_PX = 2.0  # a degenerate box gets a window of at least this height's size
 MAX_HEIGHT_PX = 48.0  # taller boxes are not refined (their stride-4 error is small in IoU)
 CHUNK = 16  # crops per refiner call (fixed shape: results do not depend on the batch)
@@ -91,7 +92,7 @@ def windows_px(boxes: np.ndarray, blur_px: np.ndarray | float = 1.0) -> np.ndarr
     h = np.maximum(boxes[:, 3] - boxes[:, 1], MIN_BOX_HEIGHT_PX)
     wh = WINDOW_SCALE * h + WINDOW_PAD_PX
     extra = np.maximum(np.asarray(blur_px, np.float32) - 1.0, 0.0)
-    ww = wh * (CROP_COLS / CROP_ROWS) + extra
+    ww = wh * WINDOW_ASPECT + extra
     return np.stack([cx, cy, ww, wh], 1).astype(np.float32)
 
 
