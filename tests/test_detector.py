@@ -669,3 +669,32 @@ def test_bad_blur_metadata_is_a_clear_error(detector, blur, fragment: str) -> No
     with pytest.raises(DetectorInputError, match=re.escape(fragment)):
         detector.detect(np.zeros((2, 64, 96, 3), np.uint8), blur_px=blur)
 
+
+def test_blur_metadata_reaches_the_refiner() -> None:
+    """The shipped detector takes the camera's blur: NaN (unknown) is the pixel estimate, and
+    blurs that round to the same box filter give the same boxes."""
+    from agents.perception.blur import estimate_blur_px
+    from mavsim.sensors.camera import blur_kernel_px
+
+    det = TinyCenterNetDetector(precision="fp32")
+    assert det.uses_blur, "the shipped refiner takes the camera blur"
+    frames = evaluation_set([0, 1], None, 3)
+    images = np.stack([f.image for f in frames])
+    blur = np.array([f.blur_px for f in frames])
+    assert (blur_kernel_px(blur) > 1).any()
+    told = det.detect(images, blur_px=blur)
+    again = det.detect(images, blur_px=blur_kernel_px(blur).astype(float) + 0.2)
+    guessed = det.detect(images, blur_px=np.full(len(frames), np.nan))
+    by_estimate = det.detect(images, blur_px=estimate_blur_px(images).astype(float))
+    assert sum(d.scores.size for d in told) > 5
+    for a, b in zip(told, again, strict=True):
+        assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
+    for a, b in zip(guessed, by_estimate, strict=True):
+        assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
+    # a wrong blur changes the refined boxes: the metadata is used
+    wrong = det.detect(images, blur_px=np.where(blur_kernel_px(blur) > 4, 1.0, 9.0))
+    assert any(
+        a.boxes_xyxy_px.shape != b.boxes_xyxy_px.shape
+        or not np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
+        for a, b in zip(told, wrong, strict=True)
+    )

@@ -230,3 +230,32 @@ def test_summary_reports_the_visual_range_extension(proposed):
     assert vr["extension"] == pytest.approx(vr["cooperative"] - vr["ego"], abs=0.02)
     assert vr["extension"] > 0
 
+
+def test_each_camera_blur_goes_with_its_image() -> None:
+    """The behaviours hand the detector each image's camera blur: the ego's and a helper's
+    own from their speed, a shared frame's from its sender's volunteered speed."""
+    from mavsim.sensors.camera import blur_length_px
+
+    class Recording(TinyCenterNetDetector):
+        def _detect(self, batch, blur_px=None):
+            self.seen.append((len(batch), None if blur_px is None else blur_px.copy()))
+            return super()._detect(batch, blur_px)
+
+    det = Recording()
+    det.seen = []
+    scene = load_scene("foggy_highway", {**SHORT, "seed": 1, "episode.share": "frames"})
+    episode = Episode(scene, detector=det)
+    blurs: list[float] = []
+
+    def observer(k, env, actions, ego_step):
+        for a in env.agents:
+            blurs.append(env.frame(a).blur_px)
+
+    episode.run(observer=observer)
+    assert det.seen and all(b is not None and len(b) == n for n, b in det.seen)
+    told = np.concatenate([b for _, b in det.seen])
+    assert not np.isnan(told).any(), "every image's blur is known"
+    assert max(len(b) for _, b in det.seen) > 1, "shared frames were detected too"
+    lo, hi = float(blur_length_px(scene.camera, 0.0)), max(blurs) + 1e-4
+    assert (told >= lo).all() and (told <= hi).all()
+    assert np.isin(np.round(told, 3), np.round(blurs, 3)).mean() > 0.9

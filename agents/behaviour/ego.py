@@ -77,6 +77,7 @@ class EgoAgent(AgentBehaviour):
         self.last = EgoStep()
         self._frames: list[tuple[str, list[FrameChunk]]] = []
         self._blur: list[float] = []
+        self._speed_mps: dict[str, float] = {}  # each volunteer's last reported speed
 
     # ---- trigger ----------------------------------------------------------------------------
     def wants_help(self) -> bool:
@@ -98,11 +99,9 @@ class EgoAgent(AgentBehaviour):
             image, _rows = assemble_frame(chunks, cam.height_px, cam.width_px)
             self.last.helper_frames[sender] = image
             images.append(image)
-            # a helper's blur from the speed it volunteered with (unknown: NaN, estimated)
-            vol = self.volunteers.get(sender)
-            self._blur.append(
-                math.nan if vol is None else float(blur_length_px(cam, vol.speed_mps))
-            )
+            # a helper's blur from the speed it last volunteered with (unknown: NaN, estimated)
+            speed = self._speed_mps.get(sender)
+            self._blur.append(math.nan if speed is None else float(blur_length_px(cam, speed)))
         return images
 
     def blur_of_images(self, obs: dict[str, Any]) -> list[float] | None:
@@ -115,8 +114,10 @@ class EgoAgent(AgentBehaviour):
         step = self.last
         inbox = info.get("inbox", [])
         for m in inbox:
-            if isinstance(m, Volunteer) and m.step >= self.request_step >= 0:
-                self.volunteers[m.sender] = m
+            if isinstance(m, Volunteer):
+                self._speed_mps[m.sender] = m.speed_mps
+                if m.step >= self.request_step >= 0:
+                    self.volunteers[m.sender] = m
         n = self.scene.cp.volunteers
         action: dict[str, Any] = {
             "request": 0,
