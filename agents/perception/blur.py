@@ -11,7 +11,8 @@ no dip is deeper than ``DIP_THRESHOLD``.
 The detector uses this only where the camera's own blur (speed x exposure, metadata every
 vehicle has) is not given. On evaluation seeds 0-11 (120 frames each) the estimate was exact
 for 91 % of clear frames, 88 % in 100 m fog and 78 % in 50 m fog, and for 85 % of the default
-scene's frames (80 m fog, 3-4 px); most misses call a sharp frame blurred by 2-4 px.
+scene's frames (80 m fog, 3-4 px). In clear weather and at 100 m most misses call a sharp frame
+blurred by 2-4 px; at 50 m most get the length wrong or miss a blur.
 """
 
 from __future__ import annotations
