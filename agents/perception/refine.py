@@ -244,9 +244,13 @@ def refine_batch(
     wins = [windows_px(b[m], k) for b, m, k in zip(boxes, small, blur, strict=True)]
     if not any(len(win) for win in wins):
         return boxes, scores
-    feats = np.concatenate([blur_feature(win, k) for win, k in zip(wins, blur, strict=True)])
+    feats = (
+        np.concatenate([blur_feature(win, k) for win, k in zip(wins, blur, strict=True)])
+        if refiner.blur_input
+        else None
+    )
     crops = crop_windows_batch(images[:, :, :h, :w], wins)
-    out = run_refiner(refiner, crops, pool, feats if refiner.blur_input else None)
+    out = run_refiner(refiner, crops, pool, feats)
     k = 0
     for b, s, m, win, kb in zip(boxes, scores, small, wins, blur, strict=True):
         n = len(win)
