@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from agents.perception.centernet import CANDIDATE_NMS_IOU
 from agents.perception.data import (
     TRAIN_FOGS,
     TRAIN_MIN_HEIGHT_PX,
@@ -82,14 +83,20 @@ of the figure for an even k, taken off after)."""
         if c.get("blur_input")
         else ""
     )
+    quality = (
+        "the IoU of that box with the pedestrian (IoU-aware scoring: a box it cannot place "
+        "ranks low)"
+        if c.get("score_target", "presence") == "iou"
+        else "the probability that the window holds one"
+    )
     return f"""
 ## Box refiner
 A second stage (`agents/perception/refine.py`): each detection shorter than
 {MAX_HEIGHT_PX:g} px is re-read from the image in a window {WINDOW_SCALE} x its height
 + {WINDOW_PAD_PX:g} px tall, {WINDOW_ASPECT:g} x as wide, sampled {CROP_ROWS} x {CROP_COLS}
 (rows x columns); a small CNN (widths {c["width"]}/{2 * c["width"]}/{4 * c["width"]}, one
-hidden layer of 128) regresses the pedestrian's box in window units and the probability that
-the window holds one; the score becomes the geometric mean of the two. Trained in float32 on
+hidden layer of 128) regresses the pedestrian's box in window units and {quality}; the
+score becomes the geometric mean of the detector's score and that. Trained in float32 on
 {c["frames"]} frames of training stream {c["seed"] + c["stream_offset"]} (scenes the dense
 network never saw): the dense network's detections (score >= {c["det_threshold"]}) that
 overlap a pedestrian by IoU >= {c["pos_iou"]} learn its box, those that overlap nothing
@@ -162,7 +169,9 @@ def write_model_card(
     refined = (
         f"; boxes under {MAX_HEIGHT_PX:g} px then go through the box refiner (below) and box "
         "NMS runs again (decoding keeps every box whose refined score can still reach the "
-        f"threshold: score >= threshold^{1 / (1 - RESCORE_WEIGHT):g})"
+        f"threshold: score >= threshold^{1 / (1 - RESCORE_WEIGHT):g}, and the candidates' own "
+        f"NMS is looser, IoU {CANDIDATE_NMS_IOU:g}: two pedestrians side by side may overlap "
+        "until refined)"
         if refiner
         else ""
     )

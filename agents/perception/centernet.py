@@ -22,6 +22,12 @@ STRIDE = 4
 DEFAULT_WIDTHS = (12, 24, 48)
 TOP_K = 128  # candidate cells per image (before NMS)
 PEAK_WINDOW = 1  # heatmap peak picking window in cells (1: none, box NMS only)
+# NMS IoU among the candidates that go to the refiner (the final NMS, after refining, is the
+# detector's ``nms_iou``). A box overlapping a higher-scored one by IoU 0.5-0.8 often belongs
+# to the pedestrian next to it, and refined it finds that pedestrian; suppressed before
+# refining it never gets the chance. Validation seeds 100-111, clear, AP50 within 60 m:
+# 0.856 at 0.5, 0.860 at 0.65, 0.865 at 0.8 (0.865 at 0.9); 5.5 -> 7.0 refined crops a frame.
+CANDIDATE_NMS_IOU = 0.8
 OPERATING_THRESHOLD = 0.5  # chosen for F1 within 60 m on validation seeds 100-111 (not 0-11)
 FUSIONS = ("concat", "add")
 WEIGHTS_PATH = Path(__file__).resolve().parent / "weights" / "tiny_centernet.pt"
@@ -357,7 +363,9 @@ class TinyCenterNetDetector(Detector):
             return decode(out, self.score_threshold, self.nms_iou, h, w)
         # refining can raise a score: decode down to the lowest score that can still reach the
         # threshold (the operating point is then the one `eval-detector` reports)
-        dets = decode(out, candidate_threshold(self.score_threshold), self.nms_iou, h, w)
+        # a looser NMS first: two pedestrians' candidates may overlap until they are refined
+        candidate_iou = max(self.nms_iou, CANDIDATE_NMS_IOU)
+        dets = decode(out, candidate_threshold(self.score_threshold), candidate_iou, h, w)
         kernel = None
         if self.refiner.blur_input:  # the camera's blur where given, else estimated from pixels
             if blur_px is None:

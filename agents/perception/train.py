@@ -281,6 +281,9 @@ def train(
     return model, info
 
 
+SCORE_TARGETS = ("presence", "iou")
+
+
 @dataclass(frozen=True)
 class RefinerConfig:
     """Settings of the box refiner's training (recorded in the model card).
@@ -292,6 +295,10 @@ class RefinerConfig:
     (IoU < ``neg_iou`` with pedestrians and ignore boxes) learns "no pedestrian"; each
     pedestrian also enters once more with its box jittered (``jitter_*``: centre by a fraction
     of the size plus px, size by a log-normal factor).
+
+    ``score_target``: with "presence" the logit learns whether the window holds a pedestrian;
+    with "iou" (IoU-aware scoring, as in VarifocalNet) it learns the IoU of the refiner's own
+    box with that pedestrian (0 without one), so that a box it cannot place ranks low.
     """
 
     seed: int = 0
@@ -312,6 +319,7 @@ class RefinerConfig:
     threads: int = 2
     time_budget_s: float = 2700.0
     blur_input: bool = True  # windows widened by, and the refiner told, each frame's blur
+    score_target: str = "iou"  # the logit learns: "iou" or "presence" (0/1), see above
 
 
 def refiner_samples(
@@ -407,6 +415,20 @@ def _jitter(gt: np.ndarray, rng: np.random.Generator, cfg: RefinerConfig) -> np.
     return np.stack([cx - w2 / 2, cy - h2 / 2, cx + w2 / 2, cy + h2 / 2], 1).astype(np.float32)
 
 
+def box_iou_pairs(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(n,) IoU of box a[i] with box b[i] (x1, y1, x2, y2; inside-out boxes count as empty).
+
+    IoU does not change when both boxes are moved or scaled per axis, so window units give the
+    IoU in px.
+    """
+    iw = (torch.minimum(a[:, 2], b[:, 2]) - torch.maximum(a[:, 0], b[:, 0])).clamp(min=0)
+    ih = (torch.minimum(a[:, 3], b[:, 3]) - torch.maximum(a[:, 1], b[:, 1])).clamp(min=0)
+    inter = iw * ih
+    area_a = (a[:, 2] - a[:, 0]).clamp(min=0) * (a[:, 3] - a[:, 1]).clamp(min=0)
+    area_b = (b[:, 2] - b[:, 0]).clamp(min=0) * (b[:, 3] - b[:, 1]).clamp(min=0)
+    return inter / (area_a + area_b - inter).clamp(min=1e-9)
+
+
 def train_refiner(
     model: TinyCenterNet,
     cfg: RefinerConfig,
@@ -416,6 +438,8 @@ def train_refiner(
     model and a thread count). Returns the refiner (eval mode) and an info dict."""
     from agents.perception.refine import BoxRefiner
 
+    if cfg.score_target not in SCORE_TARGETS:
+        raise ValueError(f"score_target must be one of {SCORE_TARGETS}, got {cfg.score_target!r}")
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
     crops, boxes, labels, blur = refiner_samples(model, cfg)
@@ -444,7 +468,12 @@ def train_refiner(
         y[flip] = torch.stack([-y[flip][:, 2], y[flip][:, 1], -y[flip][:, 0], y[flip][:, 3]], 1)
         out = refiner(x.contiguous(memory_format=torch.channels_last), b_all[idx])
         l_box = ((out[:, :4] - y).abs().sum(1) * lab).sum() / lab.sum().clamp(min=1.0)
-        l_cls = torch.nn.functional.binary_cross_entropy_with_logits(out[:, 4], lab)
+        if cfg.score_target == "iou":
+            with torch.no_grad():
+                target = lab * box_iou_pairs(out[:, :4].detach(), y)
+        else:
+            target = lab
+        l_cls = torch.nn.functional.binary_cross_entropy_with_logits(out[:, 4], target)
         loss = cfg.box_weight * l_box + l_cls
         opt.zero_grad(set_to_none=True)
         loss.backward()
