@@ -23,6 +23,7 @@ from agents.perception import (
 )
 from agents.perception.centernet import TinyCenterNet, load_model, save_model
 from agents.perception.data import TRAIN_SEED_BASE, LabelledFrame, evaluation_set
+from agents.perception.detector import box_iou
 from agents.perception.evaluate import evaluate, evaluate_detector
 
 
@@ -698,3 +699,54 @@ def test_blur_metadata_reaches_the_refiner() -> None:
         or not np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
         for a, b in zip(told, wrong, strict=True)
     )
+
+
+def test_box_iou_pairs_matches_box_iou() -> None:
+    """The refiner's training IoU (pairs, torch) equals the evaluation's (``box_iou``)."""
+    from agents.perception.train import box_iou_pairs
+
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0, 10, (64, 4)).astype(np.float32)
+    b = rng.uniform(0, 10, (64, 4)).astype(np.float32)
+    a[:, 2:] = a[:, :2] + rng.uniform(0.1, 5, (64, 2))
+    b[:, 2:] = b[:, :2] + rng.uniform(0.1, 5, (64, 2))
+    got = box_iou_pairs(torch.from_numpy(a), torch.from_numpy(b)).numpy()
+    assert np.allclose(got, np.diag(box_iou(a, b)), atol=1e-6)
+    assert (got > 0).any() and (got == 0).any()
+    inside_out = torch.tensor([[2.0, 2.0, 1.0, 1.0]])
+    assert float(box_iou_pairs(inside_out, torch.tensor([[0.0, 0.0, 3.0, 3.0]]))[0]) == 0.0
+
+
+def test_unknown_score_target_is_a_clear_error() -> None:
+    from agents.perception.train import RefinerConfig, train_refiner
+
+    with pytest.raises(ValueError, match="score_target must be one of"):
+        train_refiner(load_model(), RefinerConfig(score_target="quality"))
+
+
+def test_candidates_overlap_until_refined(monkeypatch) -> None:
+    """The refiner gets candidates that overlap by up to ``CANDIDATE_NMS_IOU`` (not the final
+    NMS IoU), and the boxes returned obey the final NMS."""
+    from agents.perception import centernet
+
+    seen: list[np.ndarray] = []
+    real = centernet.refine_batch
+
+    def spy(refiner, images, boxes, *args, **kwargs):
+        seen.extend(boxes)
+        return real(refiner, images, boxes, *args, **kwargs)
+
+    monkeypatch.setattr(centernet, "refine_batch", spy)
+    torch.set_num_threads(2)
+    frames = evaluation_set([0, 1, 2], None, 4)
+    det = TinyCenterNetDetector(precision="fp32", score_threshold=0.05)
+    out = det.detect(np.stack([f.image for f in frames]), [f.blur_px for f in frames])
+    overlaps = [box_iou(b, b)[np.triu_indices(len(b), 1)] for b in seen if len(b) > 1]
+    pairs = np.concatenate(overlaps)
+    assert pairs.max() <= centernet.CANDIDATE_NMS_IOU + 1e-6
+    assert (pairs > det.nms_iou).any(), "no candidates overlapping beyond the final NMS IoU"
+    for d in out:
+        if len(d) > 1:
+            assert box_iou(d.boxes_xyxy_px, d.boxes_xyxy_px)[np.triu_indices(len(d), 1)].max() <= (
+                det.nms_iou + 1e-6
+            )
