@@ -5,8 +5,10 @@ box must be right to about 1 px for IoU 0.5, and at 30-60 m the dense head's bes
 that for a third of the pedestrians (validation seeds 100-111). ``BoxRefiner`` is a small CNN
 that sees a window around each detection sampled from the image (``CROP_ROWS`` x ``CROP_COLS``
 samples, finer than the pixels for small boxes), regresses the pedestrian's box in window units
-and the probability that the window holds one; the refined score is the geometric mean of the
-detector's score and that probability.
+and a score: for weights trained with ``RefinerConfig.score_target="iou"`` (the shipped ones)
+the IoU it expects its box to have with a pedestrian (0 without one), for older ones the
+probability that the window holds one. The refined score is the geometric mean of the
+detector's score and that one.
 
 Boxes at least ``MAX_HEIGHT_PX`` tall are kept as they are. Crops run through the refiner in
 chunks of ``CHUNK`` (zero-padded), so a box's result does not depend on how many other boxes a
@@ -40,7 +42,8 @@ DEFAULT_WIDTH = 16
 
 class BoxRefiner(nn.Module):
     """Window crops (n, 3, CROP_ROWS, CROP_COLS) in [0, 1] -> (n, 5): box x1, y1, x2, y2 in
-    window units (window centre 0, window size 1) and a pedestrian logit.
+    window units (window centre 0, window size 1) and a score logit (the expected IoU of that
+    box with a pedestrian, or the pedestrian's presence: ``RefinerConfig.score_target``).
 
     With ``blur_input`` the hidden layer also sees each window's motion blur as a fraction of
     its width (``blur_feature``): the smear of a figure ``w`` px wide is ``w + k - 1`` px wide,
