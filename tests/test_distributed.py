@@ -68,9 +68,14 @@ def test_killed_worker_is_lost_and_the_ego_reselects(tmp_path):
         workers=2,
         run_id="t-kill",
         observer=observer,
+        # only the kill may silence agents here: a worker missing the default 10 s step deadline
+        # on a loaded CI machine would leave the ego's step-3 decision unsent (the suspected
+        # cause of one CI failure: no selection before the kill)
+        step_deadline_s=120.0,
     )
     s = out.result.summary
     assert killed == [kill_at]
+    assert not out.diagnostics.get("late_steps", {}).get("w0"), out.diagnostics["late_steps"]
     victims = out.diagnostics["workers"]["w1"]
     assert set(s["lost_agents"]) == set(victims)
     assert all(kill_at <= k <= kill_at + 2 for k in s["lost_agents"].values())
