@@ -317,7 +317,6 @@ def test_targets_round_trip_through_decode(dense: bool) -> None:
     perfect network outputs gives the ground-truth boxes back (pixel-centre coordinates: a flip
     maps x to W - 1 - x). Only pedestrians sharing a stride-4 cell with another may be lost."""
     from agents.perception.centernet import decode
-    from agents.perception.detector import box_iou
     from agents.perception.train import targets
 
     frames = _training_frames()
@@ -458,7 +457,7 @@ def test_bf16_needs_native_support(monkeypatch, amx: bool, avx512_bf16: bool, na
 
 def test_nms_matches_the_textbook_loop() -> None:
     """``nms_xyxy`` (one IoU matrix, one pass) keeps exactly what the greedy loop keeps."""
-    from agents.perception.detector import box_iou, nms_xyxy
+    from agents.perception.detector import nms_xyxy
 
     def textbook(boxes: np.ndarray, scores: np.ndarray, thr: float) -> list[int]:
         order, keep = np.argsort(-scores, kind="stable"), []
