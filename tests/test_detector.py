@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from concurrent.futures import ThreadPoolExecutor
@@ -603,6 +604,10 @@ def test_train_refiner_small_run_saves_and_loads(tmp_path) -> None:
     assert labels.any() and not labels.all()
     # the frames' camera blur, as a fraction of each window's width: some blurred, all < 1
     assert blur.shape == labels.shape and (blur >= 0).all() and (blur < 1).all() and blur.any()
+    # the fog mix reaches the data: every scene in 35 m fog gives washed-out windows
+    foggy = refiner_samples(model, dataclasses.replace(cfg, fogs=(35.0,)))[0]
+    clear = refiner_samples(model, dataclasses.replace(cfg, fogs=(None,)))[0]
+    assert foggy.std() < 0.8 * clear.std(), (foggy.std(), clear.std())
     refiner, info = train_refiner(model, cfg)
     assert info["steps_done"] == 3 and np.isfinite(info["history"][-1]["loss"])
     path = tmp_path / "with_refiner.pt"

@@ -68,6 +68,11 @@ def _without_history(info: dict) -> dict:
     return out
 
 
+def _fog_list(fogs: list | tuple) -> str:
+    """A fog mix as the card prints it: "clear, clear, 400 m, ..."."""
+    return ", ".join("clear" if f is None else f"{f:g} m" for f in fogs)
+
+
 def _refiner_text(info: dict | None) -> str:
     """The card's box-refiner paragraph (empty for weights without one)."""
     if not info:
@@ -98,8 +103,10 @@ A second stage (`agents/perception/refine.py`): each detection shorter than
 hidden layer of 128) regresses the pedestrian's box in window units and {quality}; the
 score becomes the geometric mean of the detector's score and that. Trained in float32 on
 {c["frames"]} frames of training stream {c["seed"] + c["stream_offset"]} (scenes the dense
-network never saw): the dense network's detections (score >= {c["det_threshold"]}) that
-overlap a pedestrian by IoU >= {c["pos_iou"]} learn its box, those that overlap nothing
+network never saw; fog drawn from [{_fog_list(c.get("fogs", TRAIN_FOGS))}]): the dense
+network's detections (score >= {c["det_threshold"]}, box NMS at IoU
+{c.get("candidate_nms_iou", 0.5)}) that overlap a pedestrian by IoU >= {c["pos_iou"]} learn its
+box, those that overlap nothing
 (IoU < {c["neg_iou"]}) learn "none", and every pedestrian enters once more with a jittered
 box; {info["samples"]} windows ({info["positives"]} with a pedestrian), AdamW lr {c["lr"]}
 cosine, batch {c["batch"]}, {info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE,
@@ -164,7 +171,7 @@ def write_model_card(
         if cfg.get("shuffle_buffer", 0) > 1
         else ""
     )
-    fogs = ", ".join("clear" if f is None else f"{f:g} m" for f in cfg.get("fogs", TRAIN_FOGS))
+    fogs = _fog_list(cfg.get("fogs", TRAIN_FOGS))
     refiner = _refiner_text(train_info.get("refiner"))
     refined = (
         f"; boxes under {MAX_HEIGHT_PX:g} px then go through the box refiner (below) and box "

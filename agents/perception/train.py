@@ -284,13 +284,19 @@ def train(
 SCORE_TARGETS = ("presence", "iou")
 
 
+# the refiner's fog mix: TRAIN_FOGS with clear twice as often (both stages scored pedestrians
+# against a clear background's clutter lower than in light fog)
+REFINER_FOGS: tuple[float | None, ...] = (None, None, *TRAIN_FOGS)
+
+
 @dataclass(frozen=True)
 class RefinerConfig:
     """Settings of the box refiner's training (recorded in the model card).
 
-    Data: the trained dense detector runs (fp32, score >= ``det_threshold``) on ``frames``
-    training frames of its own stream ``stream_offset`` above the training seed (scenes it was
-    not trained on); every detection shorter than ``refine.MAX_HEIGHT_PX`` that overlaps a
+    Data: the trained dense detector runs (fp32, score >= ``det_threshold``, box NMS at
+    ``candidate_nms_iou``) on ``frames`` training frames of its own stream ``stream_offset``
+    above the training seed (scenes it was not trained on), each scene's fog drawn from
+    ``fogs``; every detection shorter than ``refine.MAX_HEIGHT_PX`` that overlaps a
     pedestrian by IoU >= ``pos_iou`` learns that pedestrian's box, one that overlaps nothing
     (IoU < ``neg_iou`` with pedestrians and ignore boxes) learns "no pedestrian"; each
     pedestrian also enters once more with its box jittered (``jitter_*``: centre by a fraction
@@ -310,6 +316,8 @@ class RefinerConfig:
     width: int = 16
     box_weight: float = 10.0
     det_threshold: float = 0.05
+    # the candidates' NMS in the data; the detector's own (CANDIDATE_NMS_IOU) was tried: no better
+    candidate_nms_iou: float = 0.5
     pos_iou: float = 0.2
     neg_iou: float = 0.1
     jitter_centre: tuple[float, float] = (0.15, 0.08)  # x, y: fraction of width, height
@@ -320,6 +328,7 @@ class RefinerConfig:
     time_budget_s: float = 2700.0
     blur_input: bool = True  # windows widened by, and the refiner told, each frame's blur
     score_target: str = "iou"  # the logit learns: "iou" or "presence" (0/1), see above
+    fogs: tuple[float | None, ...] = REFINER_FOGS
 
 
 def refiner_samples(
@@ -345,7 +354,7 @@ def refiner_samples(
     from mavsim.sensors.camera import blur_kernel_px
 
     dense = fuse_batchnorm(model).eval()
-    stream = training_stream(cfg.seed + cfg.stream_offset)
+    stream = training_stream(cfg.seed + cfg.stream_offset, fogs=cfg.fogs)
     rng = np.random.default_rng([cfg.seed, 19])
     crops: list[np.ndarray] = []
     boxes: list[np.ndarray] = []
@@ -360,7 +369,7 @@ def refiner_samples(
             out = dense(to_tensor(images)).float()
         blurs = blur_kernel_px([f.blur_px if cfg.blur_input else 0.0 for f in frames])
         h_img, w_img = frames[0].image.shape[:2]
-        dets = decode(out, cfg.det_threshold, 0.5, h_img, w_img)
+        dets = decode(out, cfg.det_threshold, cfg.candidate_nms_iou, h_img, w_img)
         for f, det, k in zip(frames, dets, blurs, strict=True):
             b = det.boxes_xyxy_px[
                 (det.boxes_xyxy_px[:, 3] - det.boxes_xyxy_px[:, 1]) < MAX_HEIGHT_PX
