@@ -20,11 +20,20 @@ from mavsim.errors import UserError
 WEIGHTS_PATH = (
     Path(__file__).resolve().parents[1] / "agents" / "perception" / "weights" / "tiny_centernet.pt"
 )
+# each preset's weights (agents.perception.centernet.WEIGHTS_PATH, FAST_WEIGHTS_PATH) and
+# presets (agents.perception.train.PRESETS), kept in step (tests/test_detector.py checks):
+PRESET_WEIGHTS = {
+    "accurate": WEIGHTS_PATH,
+    "fast": WEIGHTS_PATH.with_name("tiny_centernet_fast.pt"),
+}
+PRESET_HELP = (
+    "accurate (the default detector: the dense network and its box refiner) or fast (a network "
+    "a quarter the size without the refiner: 3-4x the frames/s, lower AP); names the weights."
+)
 
 DEFAULT_EVAL_SEEDS = "0-11"
-# kept in step with agents.perception.train.TrainConfig.steps, RefinerConfig.time_budget_s and
+# kept in step with agents.perception.train.RefinerConfig.time_budget_s and
 # agents.perception.centernet.OPERATING_THRESHOLD (tests/test_detector.py checks):
-DEFAULT_TRAIN_STEPS = 5500
 REFINER_BUDGET_S = 2700.0
 OPERATING_THRESHOLD = 0.5
 
@@ -57,6 +66,17 @@ PRECISION_HELP = (
 )
 
 
+def _preset(preset: str) -> str:
+    if preset not in PRESET_WEIGHTS:
+        raise UserError(f"--preset {preset!r}: expected one of {', '.join(PRESET_WEIGHTS)}")
+    return preset
+
+
+def _weights(weights: Path | None, preset: str) -> Path:
+    """``--weights`` where given, else the preset's shipped weights."""
+    return weights if weights is not None else PRESET_WEIGHTS[_preset(preset)]
+
+
 def _detector(weights: Path, threshold: float, precision: str = "auto"):
     from agents.perception import TinyCenterNetDetector
 
@@ -70,12 +90,20 @@ def _detector(weights: Path, threshold: float, precision: str = "auto"):
 
 def train_detector_command(
     out: Annotated[
-        Path, typer.Option(help="Weights file to write (MODEL_CARD.md goes next to it).")
-    ] = WEIGHTS_PATH,
+        Path | None,
+        typer.Option(
+            help="Weights file to write (default: the preset's shipped file; the model card, "
+            "MODEL_CARD.md or MODEL_CARD_FAST.md, goes next to it)."
+        ),
+    ] = None,
+    preset: Annotated[str, typer.Option(help=PRESET_HELP)] = "accurate",
     seed: Annotated[int, typer.Option(min=0, help="Training seed.")] = 0,
     steps: Annotated[
-        int, typer.Option(min=1, max=1_000_000, help="Optimiser steps.")
-    ] = DEFAULT_TRAIN_STEPS,
+        int | None,
+        typer.Option(
+            min=1, max=1_000_000, help="Optimiser steps (default: the preset's, 5500 or 3000)."
+        ),
+    ] = None,
     time_budget_s: Annotated[
         float,
         typer.Option(
@@ -113,28 +141,42 @@ def train_detector_command(
         bool,
         typer.Option(
             "--refiner-only",
-            help="Keep the dense network in --out and (re)train only its box refiner.",
+            help="Keep the dense network in --out and (re)train only its box refiner "
+            "(accurate preset).",
         ),
     ] = False,
 ) -> None:
     """Train the built-in detector from scratch on mavsim renders; evaluate; write the card.
 
-    Two stages: the dense network (until --steps or --time-budget-s), then the box refiner on
-    the dense network's detections (float32, until its steps or --refiner-budget-s).
+    Two stages: the dense network (until --steps or --time-budget-s), then (accurate preset)
+    the box refiner on the dense network's detections (float32, until its steps or
+    --refiner-budget-s).
     """
-    from agents.perception.card import eval_table, write_model_card
+    from agents.perception.card import card_path, eval_table, write_model_card
     from agents.perception.centernet import WeightsError, load_model, save_model
     from agents.perception.evaluate import evaluate_detector
-    from agents.perception.train import RefinerConfig, TrainConfig, train, train_refiner
+    from agents.perception.train import (
+        PRESET_REFINER,
+        RefinerConfig,
+        preset_config,
+        train,
+        train_refiner,
+    )
 
+    preset = _preset(preset)
+    out = _weights(out, preset)
+    refined = PRESET_REFINER[preset]
+    if refiner_only and not refined:
+        raise UserError(f"--refiner-only: the {preset} preset has no box refiner")
     n_threads = threads or max(1, min(2, os.cpu_count() or 1))
     ref_cfg = RefinerConfig(seed=seed, threads=n_threads, time_budget_s=refiner_budget_s)
-    cfg = TrainConfig(
+    cfg = preset_config(
+        preset,
         seed=seed,
-        steps=steps,
         time_budget_s=time_budget_s,
         threads=n_threads,
         bf16=not fp32,
+        **({} if steps is None else {"steps": steps}),
     )
     con = Console(stderr=True)
     columns = (
@@ -160,18 +202,20 @@ def train_detector_command(
             ) from None
     else:
         with Progress(*columns, console=con) as progress:
-            task = progress.add_task("dense network", total=steps, loss=float("nan"))
+            task = progress.add_task("dense network", total=cfg.steps, loss=float("nan"))
             model, info = train(
                 cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
             )
-    with Progress(*columns, console=con) as progress:
-        task = progress.add_task("box refiner", total=ref_cfg.steps, loss=float("nan"))
-        refiner, ref_info = train_refiner(
-            model,
-            ref_cfg,
-            lambda step, parts: progress.update(task, completed=step, loss=parts["loss"]),
-        )
-    info = {**info, "refiner": ref_info}
+    refiner = None
+    if refined:
+        with Progress(*columns, console=con) as progress:
+            task = progress.add_task("box refiner", total=ref_cfg.steps, loss=float("nan"))
+            refiner, ref_info = train_refiner(
+                model,
+                ref_cfg,
+                lambda step, parts: progress.update(task, completed=step, loss=parts["loss"]),
+            )
+        info = {**info, "refiner": ref_info}
     save_model(model, out, refiner)
     detector = _detector(
         out, OPERATING_THRESHOLD, "fp32"
@@ -187,10 +231,10 @@ def train_detector_command(
         detector.precision,
     )
     con.print(eval_table(report))
+    ref = info.get("refiner")
     typer.echo(
-        f"wrote {out}, {out.with_name('MODEL_CARD.md')} "
-        f"({info['steps_done']} steps, {info['train_s']} s; refiner {ref_info['steps_done']} "
-        f"steps, {ref_info['train_s']} s)"
+        f"wrote {out}, {card_path(out, preset)} ({info['steps_done']} steps, {info['train_s']} s"
+        + (f"; refiner {ref['steps_done']} steps, {ref['train_s']} s)" if ref else ")")
     )
 
 
@@ -199,7 +243,10 @@ def eval_detector_command(
         str, typer.Option(help="Held-out scene seeds, e.g. 0-11.")
     ] = DEFAULT_EVAL_SEEDS,
     views: Annotated[int, typer.Option(min=1, max=200, help="Views per scene.")] = 10,
-    weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
+    preset: Annotated[str, typer.Option(help=PRESET_HELP)] = "accurate",
+    weights: Annotated[
+        Path | None, typer.Option(help="Weights file (default: the preset's).")
+    ] = None,
     threshold: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="Operating score threshold.")
     ] = OPERATING_THRESHOLD,
@@ -210,7 +257,8 @@ def eval_detector_command(
     from agents.perception.card import eval_table
     from agents.perception.evaluate import evaluate_detector
 
-    report = evaluate_detector(_detector(weights, threshold, precision), parse_seeds(seeds), views)
+    det = _detector(_weights(weights, preset), threshold, precision)
+    report = evaluate_detector(det, parse_seeds(seeds), views)
     if as_json:
         print(json.dumps(report))
     else:
@@ -261,11 +309,14 @@ def bench_detector_command(
         int, typer.Option(min=1, max=10_000, help="Timed batches (frames/s from the median).")
     ] = 100,
     weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
+    fast_weights: Annotated[
+        Path, typer.Option(help="Weights file of the other setting (fast preset).")
+    ] = PRESET_WEIGHTS["fast"],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available,
     in fp32 and (where the CPU runs it natively, then the default) bf16; fp32 also in one call
-    and without the box refiner, for comparison."""
+    and without the box refiner, for comparison; and the fast preset (default precision)."""
     import torch
 
     from agents.perception.centernet import bf16_supported
@@ -295,6 +346,11 @@ def bench_detector_command(
         "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, blur, repeats)
         if bf16_supported()
         else None,
+        # the other setting: the fast preset's weights, in the default precision
+        "fast": {
+            "weights": fast_weights.name,
+            **_time_detector(_detector(fast_weights, OPERATING_THRESHOLD), imgs, blur, repeats),
+        },
     }
     if as_json:
         print(json.dumps(result))
@@ -314,4 +370,9 @@ def bench_detector_command(
         )
     else:
         line += "\nbf16: not run (this CPU has neither AMX nor AVX512_BF16: fp32 is the default)"
+    f = result["fast"]
+    line += (
+        f"\nfast preset ({f['weights']}): [bold]{f['frames_per_s']:.0f} frames/s[/bold] batched; "
+        f"single image p50 {f['latency_ms_p50']} ms"
+    )
     Console().print(line)

@@ -251,9 +251,11 @@ def test_cli_weights_path_matches_the_package() -> None:
     from mavsim import detector_cli
 
     assert detector_cli.WEIGHTS_PATH == WEIGHTS_PATH
-    from agents.perception.train import RefinerConfig, TrainConfig
+    from agents.perception import FAST_WEIGHTS_PATH
+    from agents.perception.train import PRESETS, RefinerConfig
 
-    assert detector_cli.DEFAULT_TRAIN_STEPS == TrainConfig().steps
+    assert detector_cli.PRESET_WEIGHTS == {"accurate": WEIGHTS_PATH, "fast": FAST_WEIGHTS_PATH}
+    assert tuple(detector_cli.PRESET_WEIGHTS) == PRESETS
     assert detector_cli.REFINER_BUDGET_S == RefinerConfig().time_budget_s
     from agents.perception.centernet import OPERATING_THRESHOLD
 
@@ -640,6 +642,7 @@ def test_bench_detector_reports_both_settings() -> None:
     for key in ("frames_per_s", "fp32_intra_op", "fp32_without_refiner", "latency_ms_p50"):
         assert out[key] > 0, key
     assert out["batch"] == 3 and out["resolution_px"] == [320, 192]
+    assert out["fast"]["weights"] == "tiny_centernet_fast.pt" and out["fast"]["frames_per_s"] > 0
 
 
 def test_a_broken_refiner_entry_names_the_path(tmp_path) -> None:

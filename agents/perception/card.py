@@ -23,7 +23,15 @@ from agents.perception.refine import (
     WINDOW_PAD_PX,
     WINDOW_SCALE,
 )
-from agents.perception.train import RefinerConfig, TrainConfig
+from agents.perception.train import PRESET_REFINER, RefinerConfig, preset_config
+
+CARD_NAMES = {"accurate": "MODEL_CARD.md", "fast": "MODEL_CARD_FAST.md"}
+
+
+def card_path(weights: Path, preset: str = "accurate") -> Path:
+    """The model card of a preset's weights: MODEL_CARD.md (accurate) or MODEL_CARD_FAST.md
+    next to the weights file (two presets' weights can share a folder)."""
+    return Path(weights).with_name(CARD_NAMES[preset])
 
 
 def _num(value: float | None) -> str:
@@ -124,7 +132,7 @@ def write_model_card(
     threshold: float,
     inference: str = "fp32",
 ) -> None:
-    """Write MODEL_CARD.md and the raw numbers (JSON) next to the weights."""
+    """Write the model card (``card_path``) and the raw numbers (JSON) next to the weights."""
     cfg = train_info["config"]
     widths = "/".join(str(w) for w in cfg.get("widths", (12, 24, 48)))
     context = int(cfg.get("context", 0))
@@ -153,13 +161,28 @@ def write_model_card(
     loss = f"{cfg['size_weight']} x L1 log size + {cfg['offset_weight']} x L1 offset"
     if cfg.get("giou_weight", 0.0):
         loss += f" + {cfg['giou_weight']} x GIoU of the decoded box"
-    default = TrainConfig()
-    command = f"mavsim train-detector --seed {cfg['seed']} --out {path.name}"
+    preset = cfg.get("preset", "accurate")
+    default = preset_config(preset)
+    command = "mavsim train-detector" + ("" if preset == "accurate" else f" --preset {preset}")
+    command += f" --seed {cfg['seed']} --out {path.name}"
     if cfg.get("steps", default.steps) != default.steps:
         command += f" --steps {cfg['steps']}"
     command += f" --threads {cfg['threads']}"
     if not cfg.get("bf16", False):
         command += " --fp32"
+    if PRESET_REFINER[preset]:
+        budget = f"""The box refiner alone, on the dense network already in the file:
+`mavsim train-detector --refiner-only --seed {cfg["seed"]} --out {path.name}` (its own
+`--refiner-budget-s`, {RefinerConfig().time_budget_s:g} s by default; the time it took is
+below). bf16 training needs a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other
+weights), and slower: about 0.8 s a step on a 2-core AVX-512 Xeon without either, so that the
+1800 s budget stops it near 2200 of the 5500 steps."""
+        title = "TinyCenterNet pedestrian detector (mavsim)"
+    else:
+        budget = f"""The {preset} preset: a smaller network than the default detector's and no
+box refiner, for more frames/s at a lower AP (the default's card, MODEL_CARD.md, has its
+numbers); float32 on a CPU without AMX / AVX512_BF16, bf16 on one with."""
+        title = f"TinyCenterNet pedestrian detector, {preset} preset (mavsim)"
     precision = (
         "bfloat16 autocast (AMX / AVX-512 BF16; weights and loss in float32)"
         if train_info.get("bf16")
@@ -182,18 +205,13 @@ def write_model_card(
         if refiner
         else ""
     )
-    text = f"""# TinyCenterNet pedestrian detector (mavsim)
+    text = f"""# {title}
 
 Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Regenerate with
 `{command}`
 (bit-identical for the same seed, thread count and precision on the same machine; the
 `--time-budget-s` cut-off, 1800 s by default, stops a slower machine early: the steps done are
-below). The box refiner alone, on the dense network already in the file:
-`mavsim train-detector --refiner-only --seed {cfg["seed"]} --out {path.name}` (its own
-`--refiner-budget-s`, {RefinerConfig().time_budget_s:g} s by default; the time it took is
-below). bf16 training needs a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other
-weights), and slower: about 0.8 s a step on a 2-core AVX-512 Xeon without either, so that the
-1800 s budget stops it near 2200 of the 5500 steps.
+below). {budget}
 
 ## Model
 CenterNet-style, from scratch: {arch};
@@ -230,7 +248,7 @@ spread another set of {len(eval_seeds)} scenes would give.
 
 {eval_table(report)}
 """
-    path.with_name("MODEL_CARD.md").write_text(text)
+    card_path(path, preset).write_text(text)
     path.with_name(path.stem + "_eval.json").write_text(
         json.dumps(
             {

@@ -31,6 +31,8 @@ CANDIDATE_NMS_IOU = 0.8
 OPERATING_THRESHOLD = 0.5  # chosen for F1 within 60 m on validation seeds 100-111 (not 0-11)
 FUSIONS = ("concat", "add")
 WEIGHTS_PATH = Path(__file__).resolve().parent / "weights" / "tiny_centernet.pt"
+# the "fast" preset (`mavsim train-detector --preset fast`): a smaller network, no refiner
+FAST_WEIGHTS_PATH = WEIGHTS_PATH.with_name("tiny_centernet_fast.pt")
 
 
 class TinyCenterNet(nn.Module):
@@ -402,3 +404,15 @@ class TinyCenterNetFp32Detector(TinyCenterNetDetector):
     ``agents.detector`` for results that do not depend on the CPU's bfloat16 support)."""
 
     default_precision = "fp32"
+
+
+class TinyCenterNetFastDetector(TinyCenterNetDetector):
+    """``TinyCenterNetDetector`` with the "fast" preset's weights (``FAST_WEIGHTS_PATH``): a
+    network a quarter the size and no box refiner, about 3-4x the frames/s for a lower AP
+    (``agents/perception/weights/MODEL_CARD_FAST.md``). Name it in a scene's
+    ``agents.detector`` where detection speed matters more than accuracy."""
+
+    def __init__(
+        self, weights: str | os.PathLike[str] = FAST_WEIGHTS_PATH, **kwargs: object
+    ) -> None:
+        super().__init__(weights, **kwargs)  # type: ignore[arg-type]

@@ -16,8 +16,13 @@ from agents.perception.data import TRAIN_FOGS, LabelledFrame, shuffled, training
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Training settings (recorded in the model card)."""
+    """Training settings of the dense network (recorded in the model card).
 
+    ``preset`` names the settings these came from (``preset_config``): "accurate" (the default
+    detector, whose training adds the box refiner) or "fast".
+    """
+
+    preset: str = "accurate"
     seed: int = 0
     steps: int = 5500
     batch: int = 32
@@ -37,6 +42,24 @@ class TrainConfig:
     views_per_scene: int = 12
     shuffle_buffer: int = 384
     fogs: tuple[float | None, ...] = TRAIN_FOGS
+
+
+# The presets, each its own weights file: "accurate" (the default: the dense network above and
+# the box refiner) and "fast" (a network a quarter the size, dense boxes only, trained in fp32
+# on 2 cores within the 30-min budget) for when frames/s matter more than AP.
+PRESETS = ("accurate", "fast")
+PRESET_DENSE: dict[str, dict] = {
+    "accurate": {},
+    "fast": {"widths": (8, 16, 32), "context": 32, "steps": 3000},
+}
+PRESET_REFINER = {"accurate": True, "fast": False}  # whether the preset trains a box refiner
+
+
+def preset_config(preset: str = "accurate", **overrides) -> TrainConfig:
+    """The dense network's ``TrainConfig`` of a preset, with ``overrides`` (seed, threads, ...)."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {PRESETS}, got {preset!r}")
+    return TrainConfig(preset=preset, **{**PRESET_DENSE[preset], **overrides})
 
 
 DENSE_MIN_GAUSS = 0.3  # dense box regression: cells where the pedestrian's Gaussian >= this

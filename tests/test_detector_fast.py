@@ -1,0 +1,121 @@
+"""The fast preset: its own shipped weights, training settings, card and CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from agents.perception import (
+    FAST_WEIGHTS_PATH,
+    WEIGHTS_PATH,
+    TinyCenterNetDetector,
+    TinyCenterNetFastDetector,
+)
+from agents.perception.centernet import load_weights
+from agents.perception.data import evaluation_set
+from agents.perception.evaluate import evaluate_detector
+from agents.perception.train import PRESET_REFINER, PRESETS, TrainConfig, preset_config
+
+
+@pytest.fixture(scope="module")
+def fast() -> TinyCenterNetFastDetector:
+    torch.set_num_threads(2)
+    return TinyCenterNetFastDetector()
+
+
+def test_fast_weights_are_small_and_match_the_preset() -> None:
+    assert FAST_WEIGHTS_PATH.is_file(), (
+        "run `mavsim train-detector --preset fast` to regenerate the fast preset's weights"
+    )
+    assert FAST_WEIGHTS_PATH.stat().st_size <= 5 * 1024 * 1024
+    model, refiner = load_weights(FAST_WEIGHTS_PATH)
+    cfg = preset_config("fast")
+    assert refiner is None and not PRESET_REFINER["fast"]
+    assert model.widths == tuple(cfg.widths) and model.context == cfg.context
+    n_fast = sum(p.numel() for p in model.parameters())
+    n_default = sum(p.numel() for p in load_weights(WEIGHTS_PATH)[0].parameters())
+    assert n_fast < n_default / 3, (n_fast, n_default)
+
+
+@pytest.fixture(scope="module")
+def fast_report(fast: TinyCenterNetFastDetector) -> dict:
+    """The fast weights on the small fixed held-out set of test_detector.py."""
+    return evaluate_detector(
+        fast, [0, 1, 2, 3, 4, 5], views=6, fogs={"clear": None, "mor_50m": 50.0}
+    )
+
+
+def test_fast_model_finds_pedestrians_and_loses_them_in_fog(fast_report: dict) -> None:
+    """The real fast model: a working detector in clear weather (AP50 within 60 m well above
+    chance), and fog takes pedestrians from it too."""
+    clear, fog = fast_report["clear"], fast_report["mor_50m"]
+    assert clear["within_60m"]["n_gt"] >= 60
+    assert clear["by_distance"]["0-30"]["ap50"] >= 0.7, clear["by_distance"]["0-30"]
+    assert clear["within_60m"]["ap50"] >= 0.5, clear["within_60m"]
+    assert fog["ap50"] < clear["ap50"], (fog["ap50"], clear["ap50"])
+
+
+def test_fast_model_is_deterministic_and_scene_nameable(fast: TinyCenterNetFastDetector) -> None:
+    from mavsim.hosts import load_class
+
+    frames = evaluation_set([2], None, views=3)
+    imgs = np.stack([f.image for f in frames])
+    a, b = fast.detect(imgs), fast.detect(imgs)
+    assert all(np.array_equal(x.boxes_xyxy_px, y.boxes_xyxy_px) for x, y in zip(a, b, strict=True))
+    assert sum(len(d.scores) for d in a) > 0
+    cls = load_class("agents.perception.centernet:TinyCenterNetFastDetector", "detector")
+    assert issubclass(cls, TinyCenterNetDetector)
+
+
+def test_presets() -> None:
+    assert PRESETS == ("accurate", "fast")
+    assert preset_config() == TrainConfig()
+    cfg = preset_config("fast", seed=3)
+    assert cfg.preset == "fast" and cfg.seed == 3 and cfg.steps < TrainConfig().steps
+    with pytest.raises(ValueError, match="preset must be one of"):
+        preset_config("tiny")
+
+
+def test_fast_card_is_its_own_file(tmp_path) -> None:
+    """The fast preset's card goes to MODEL_CARD_FAST.md (the default's card stays) and names
+    the command that regenerates it."""
+    from agents.perception.card import card_path, write_model_card
+
+    report = evaluate_detector(TinyCenterNetFastDetector(), [0], views=1, fogs={"clear": None})
+    cfg = preset_config("fast")
+    info = {
+        "config": {**cfg.__dict__, "widths": list(cfg.widths), "fogs": list(cfg.fogs)},
+        "steps_done": 5,
+        "bf16": False,
+        "frames_seen": 160,
+        "train_s": 1.0,
+        "history": [],
+    }
+    out = tmp_path / "tiny_centernet_fast.pt"
+    write_model_card(out, info, report, [0], 1, 0.5)
+    assert card_path(out, "fast") == tmp_path / "MODEL_CARD_FAST.md"
+    text = (tmp_path / "MODEL_CARD_FAST.md").read_text()
+    assert "mavsim train-detector --preset fast --seed 0" in text and "fast preset" in text
+    assert "Box refiner" not in text and not (tmp_path / "MODEL_CARD.md").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["train-detector", "--preset", "tiny"], "--preset 'tiny': expected one of accurate, fast"),
+        (
+            ["train-detector", "--preset", "fast", "--refiner-only"],
+            "fast preset has no box refiner",
+        ),
+        (["eval-detector", "--preset", "tiny"], "--preset 'tiny'"),
+    ],
+)
+def test_preset_errors_are_one_line(args: list[str], fragment: str, capsys) -> None:
+    from mavsim import cli
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(args)
+    assert exc.value.code != 0
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err
