@@ -44,13 +44,17 @@ class TrainConfig:
     fogs: tuple[float | None, ...] = TRAIN_FOGS
 
 
+# the refiner's fog mix: TRAIN_FOGS with clear twice as often (both stages scored pedestrians
+# against a clear background's clutter lower than in light fog)
+REFINER_FOGS: tuple[float | None, ...] = (None, None, *TRAIN_FOGS)
+
 # The presets, each its own weights file: "accurate" (the default: the dense network above and
 # the box refiner) and "fast" (a network a quarter the size, dense boxes only, trained in fp32
 # on 2 cores within the 30-min budget) for when frames/s matter more than AP.
 PRESETS = ("accurate", "fast")
 PRESET_DENSE: dict[str, dict] = {
     "accurate": {},
-    "fast": {"widths": (8, 16, 32), "context": 32, "steps": 3000},
+    "fast": {"widths": (8, 16, 32), "context": 32, "steps": 3000, "fogs": REFINER_FOGS},
 }
 PRESET_REFINER = {"accurate": True, "fast": False}  # whether the preset trains a box refiner
 
@@ -306,10 +310,6 @@ def train(
 
 SCORE_TARGETS = ("presence", "iou")
 
-
-# the refiner's fog mix: TRAIN_FOGS with clear twice as often (both stages scored pedestrians
-# against a clear background's clutter lower than in light fog)
-REFINER_FOGS: tuple[float | None, ...] = (None, None, *TRAIN_FOGS)
 
 
 @dataclass(frozen=True)
