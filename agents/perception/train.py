@@ -311,7 +311,6 @@ def train(
 SCORE_TARGETS = ("presence", "iou")
 
 
-
 @dataclass(frozen=True)
 class RefinerConfig:
     """Settings of the box refiner's training (recorded in the model card).
