@@ -271,7 +271,8 @@ class TinyCenterNetDetector(Detector):
     """The default detector: ``TinyCenterNet`` with the shipped weights, on the CPU.
 
     Args:
-        weights: weights file (``save_model`` format).
+        weights: weights file (``save_model`` format). None: the class's ``default_weights``
+            (``WEIGHTS_PATH``).
         score_threshold: operating threshold on scores.
         nms_iou: NMS IoU.
         threads: torch threads to set before each batch (None: leave as is).
@@ -288,10 +289,11 @@ class TinyCenterNetDetector(Detector):
     """
 
     default_precision = "auto"
+    default_weights: Path = WEIGHTS_PATH
 
     def __init__(
         self,
-        weights: str | os.PathLike[str] = WEIGHTS_PATH,
+        weights: str | os.PathLike[str] | None = None,
         score_threshold: float = OPERATING_THRESHOLD,
         nms_iou: float = 0.5,
         threads: int | None = None,
@@ -303,6 +305,7 @@ class TinyCenterNetDetector(Detector):
         precision = precision or self.default_precision
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        weights = self.default_weights if weights is None else weights
         model, refiner = load_weights(weights)
         if refine and refiner is None:
             raise WeightsError(f"{weights}: no box refiner in this weights file (refine=True)")
@@ -412,7 +415,4 @@ class TinyCenterNetFastDetector(TinyCenterNetDetector):
     (``agents/perception/weights/MODEL_CARD_FAST.md``). Name it in a scene's
     ``agents.detector`` where detection speed matters more than accuracy."""
 
-    def __init__(
-        self, weights: str | os.PathLike[str] = FAST_WEIGHTS_PATH, **kwargs: object
-    ) -> None:
-        super().__init__(weights, **kwargs)  # type: ignore[arg-type]
+    default_weights = FAST_WEIGHTS_PATH
