@@ -159,6 +159,21 @@ def shuffled(
         buf[k] = frame
 
 
+def shuffled_training_stream(
+    seed: int,
+    views_per_scene: int = 12,
+    fogs: tuple[float | None, ...] = TRAIN_FOGS,
+    shuffle_buffer: int = 384,
+) -> Iterator[LabelledFrame]:
+    """The dense network's training frames: ``training_stream`` through ``shuffled`` (a buffer
+    of ``shuffle_buffer`` frames, its generator from the seed)."""
+    return shuffled(
+        training_stream(seed, views_per_scene, fogs),
+        shuffle_buffer,
+        np.random.default_rng([seed, 17]),
+    )
+
+
 def evaluation_set(
     seeds: list[int], fog_mor_m: float | None, views: int = 10
 ) -> list[LabelledFrame]:

@@ -5,13 +5,20 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
 from agents.perception.centernet import STRIDE, TinyCenterNet, bf16_supported, to_tensor
-from agents.perception.data import TRAIN_FOGS, LabelledFrame, shuffled, training_stream
+from agents.perception.data import (
+    TRAIN_FOGS,
+    LabelledFrame,
+    shuffled_training_stream,
+    training_stream,
+)
+from agents.perception.prefetch import Prefetched
 
 
 @dataclass(frozen=True)
@@ -245,22 +252,47 @@ def loss_fn(out: torch.Tensor, tgt, cfg: TrainConfig) -> tuple[torch.Tensor, dic
     return total, parts
 
 
+@contextmanager
+def _frames(
+    factory: Callable[..., Iterator[LabelledFrame]], args: tuple, chunk: int, prefetch: bool
+) -> Iterator[Iterator[LabelledFrame]]:
+    """``factory(*args)``'s frames, rendered in a child process with ``prefetch``."""
+    if not prefetch:
+        yield factory(*args)
+        return
+    with Prefetched(factory, args, chunk) as frames:
+        yield frames
+
+
 def train(
-    cfg: TrainConfig, on_step: Callable[[int, dict[str, float]], None] | None = None
+    cfg: TrainConfig,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+    prefetch: bool = True,
 ) -> tuple[TinyCenterNet, dict]:
-    """Train from scratch; deterministic for a seed on a given machine and thread count."""
+    """Train from scratch; deterministic for a seed on a given machine and thread count.
+
+    With ``prefetch`` the frames are rendered in a child process while the network trains
+    (``agents.perception.prefetch``): the same frames in the same order, so the same weights.
+    """
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     model = TinyCenterNet(tuple(cfg.widths), cfg.context, cfg.fusion).to(
         memory_format=torch.channels_last
     )
     use_bf16 = cfg.bf16 and bf16_supported()
+    args = (cfg.seed, cfg.views_per_scene, tuple(cfg.fogs), cfg.shuffle_buffer)
+    with _frames(shuffled_training_stream, args, cfg.batch, prefetch) as stream:
+        return _train(cfg, model, stream, use_bf16, on_step)
+
+
+def _train(
+    cfg: TrainConfig,
+    model: TinyCenterNet,
+    stream: Iterator[LabelledFrame],
+    use_bf16: bool,
+    on_step: Callable[[int, dict[str, float]], None] | None,
+) -> tuple[TinyCenterNet, dict]:
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    stream: Iterator[LabelledFrame] = shuffled(
-        training_stream(cfg.seed, cfg.views_per_scene, tuple(cfg.fogs)),
-        cfg.shuffle_buffer,
-        np.random.default_rng([cfg.seed, 17]),
-    )
     flip_rng = np.random.default_rng([cfg.seed, 13])
     start = time.perf_counter()
     history: list[dict[str, float]] = []
@@ -354,15 +386,24 @@ class RefinerConfig:
 
 
 def refiner_samples(
-    model: TinyCenterNet, cfg: RefinerConfig
+    model: TinyCenterNet, cfg: RefinerConfig, prefetch: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Window crops (n, 3, R, C) uint8, target boxes in window units (n, 4), labels (n,) and
     blur features (n,) (``refine.blur_feature``; zeros without ``cfg.blur_input``).
 
     With ``cfg.blur_input`` each frame's blur is the camera's (``LabelledFrame.blur_px``, the
     metadata ``detect`` takes) and the targets are the smears' boxes: the figure's, half a pixel
-    to the right for an even blur (``blur_centre_shift_px``).
+    to the right for an even blur (``blur_centre_shift_px``). With ``prefetch`` the frames are
+    rendered in a child process while this one runs the dense network (the same samples).
     """
+    args = (cfg.seed + cfg.stream_offset, 12, tuple(cfg.fogs))
+    with _frames(training_stream, args, 11, prefetch) as stream:
+        return _refiner_samples(model, cfg, stream)
+
+
+def _refiner_samples(
+    model: TinyCenterNet, cfg: RefinerConfig, stream: Iterator[LabelledFrame]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     from agents.perception.blur import blur_centre_shift_px
     from agents.perception.centernet import decode, fuse_batchnorm
     from agents.perception.detector import box_iou
@@ -376,7 +417,6 @@ def refiner_samples(
     from mavsim.sensors.camera import blur_kernel_px
 
     dense = fuse_batchnorm(model).eval()
-    stream = training_stream(cfg.seed + cfg.stream_offset, fogs=cfg.fogs)
     rng = np.random.default_rng([cfg.seed, 19])
     crops: list[np.ndarray] = []
     boxes: list[np.ndarray] = []
@@ -464,16 +504,18 @@ def train_refiner(
     model: TinyCenterNet,
     cfg: RefinerConfig,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    prefetch: bool = True,
 ):
     """Train the box refiner for the trained ``model`` (float32; deterministic for a seed, a
-    model and a thread count). Returns the refiner (eval mode) and an info dict."""
+    model and a thread count). Returns the refiner (eval mode) and an info dict. ``prefetch``:
+    see ``refiner_samples``."""
     from agents.perception.refine import BoxRefiner
 
     if cfg.score_target not in SCORE_TARGETS:
         raise ValueError(f"score_target must be one of {SCORE_TARGETS}, got {cfg.score_target!r}")
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    crops, boxes, labels, blur = refiner_samples(model, cfg)
+    crops, boxes, labels, blur = refiner_samples(model, cfg, prefetch)
     data_s = time.perf_counter() - start
     torch.manual_seed(cfg.seed)
     refiner = BoxRefiner(cfg.width, cfg.blur_input).to(memory_format=torch.channels_last)
