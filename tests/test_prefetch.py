@@ -19,8 +19,11 @@ def test_prefetched_yields_the_iterators_items_in_order() -> None:
 
 
 def test_child_errors_name_the_exception() -> None:
-    with Prefetched(int, ("not a number",)) as items, pytest.raises(
-        RuntimeError, match="training-frame process failed: ValueError: invalid literal"
+    with (
+        Prefetched(int, ("not a number",)) as items,
+        pytest.raises(
+            RuntimeError, match="training-frame process failed: ValueError: invalid literal"
+        ),
     ):
         next(items)
 
