@@ -599,18 +599,18 @@ def test_train_refiner_small_run_saves_and_loads(tmp_path) -> None:
 
     model = load_model()
     cfg = RefinerConfig(frames=22, steps=3, batch=16)
-    crops, boxes, labels, blur = refiner_samples(model, cfg, prefetch=False)
-    again = refiner_samples(model, cfg, prefetch=False)
+    crops, boxes, labels, blur = refiner_samples(model, cfg)
+    again = refiner_samples(model, cfg)
     assert crops.dtype == np.uint8 and crops.shape[0] == boxes.shape[0] == labels.shape[0] > 20
     assert np.array_equal(crops, again[0]) and np.array_equal(boxes, again[1])
     assert labels.any() and not labels.all()
     # the frames' camera blur, as a fraction of each window's width: some blurred, all < 1
     assert blur.shape == labels.shape and (blur >= 0).all() and (blur < 1).all() and blur.any()
     # the fog mix reaches the data: every scene in 35 m fog gives washed-out windows
-    foggy = refiner_samples(model, dataclasses.replace(cfg, fogs=(35.0,)), prefetch=False)[0]
-    clear = refiner_samples(model, dataclasses.replace(cfg, fogs=(None,)), prefetch=False)[0]
+    foggy = refiner_samples(model, dataclasses.replace(cfg, fogs=(35.0,)))[0]
+    clear = refiner_samples(model, dataclasses.replace(cfg, fogs=(None,)))[0]
     assert foggy.std() < 0.8 * clear.std(), (foggy.std(), clear.std())
-    refiner, info = train_refiner(model, cfg, prefetch=False)
+    refiner, info = train_refiner(model, cfg)
     assert info["steps_done"] == 3 and np.isfinite(info["history"][-1]["loss"])
     path = tmp_path / "with_refiner.pt"
     save_model(model, path, refiner)

@@ -56,16 +56,3 @@ def test_dense_training_gives_the_same_weights_with_and_without_prefetch() -> No
     # and the frames do matter: another seed trains other weights
     other, _ = train(dataclasses.replace(cfg, seed=1), prefetch=False)
     assert not torch.equal(other.head.weight, inline.head.weight)
-
-
-def test_refiner_samples_are_the_same_with_prefetch() -> None:
-    from agents.perception.centernet import load_model
-    from agents.perception.train import RefinerConfig, refiner_samples
-
-    model = load_model()
-    cfg = RefinerConfig(frames=15)
-    inline = refiner_samples(model, cfg, prefetch=False)
-    child = refiner_samples(model, cfg, prefetch=True)
-    assert len(inline[0]) > 10
-    for a, b in zip(inline, child, strict=True):
-        assert np.array_equal(a, b)

@@ -386,24 +386,17 @@ class RefinerConfig:
 
 
 def refiner_samples(
-    model: TinyCenterNet, cfg: RefinerConfig, prefetch: bool = True
+    model: TinyCenterNet, cfg: RefinerConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Window crops (n, 3, R, C) uint8, target boxes in window units (n, 4), labels (n,) and
     blur features (n,) (``refine.blur_feature``; zeros without ``cfg.blur_input``).
 
     With ``cfg.blur_input`` each frame's blur is the camera's (``LabelledFrame.blur_px``, the
     metadata ``detect`` takes) and the targets are the smears' boxes: the figure's, half a pixel
-    to the right for an even blur (``blur_centre_shift_px``). With ``prefetch`` the frames are
-    rendered in a child process while this one runs the dense network (the same samples).
+    to the right for an even blur (``blur_centre_shift_px``). The frames are rendered in line:
+    in a child process (``agents.perception.prefetch``) they came no sooner, since the dense
+    network's inference keeps both cores busy (1100 frames: 22.8 / 24.1 s against 23.4 / 21.7).
     """
-    args = (cfg.seed + cfg.stream_offset, 12, tuple(cfg.fogs))
-    with _frames(training_stream, args, 11, prefetch) as stream:
-        return _refiner_samples(model, cfg, stream)
-
-
-def _refiner_samples(
-    model: TinyCenterNet, cfg: RefinerConfig, stream: Iterator[LabelledFrame]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     from agents.perception.blur import blur_centre_shift_px
     from agents.perception.centernet import decode, fuse_batchnorm
     from agents.perception.detector import box_iou
@@ -417,6 +410,7 @@ def _refiner_samples(
     from mavsim.sensors.camera import blur_kernel_px
 
     dense = fuse_batchnorm(model).eval()
+    stream = training_stream(cfg.seed + cfg.stream_offset, fogs=cfg.fogs)
     rng = np.random.default_rng([cfg.seed, 19])
     crops: list[np.ndarray] = []
     boxes: list[np.ndarray] = []
@@ -504,18 +498,16 @@ def train_refiner(
     model: TinyCenterNet,
     cfg: RefinerConfig,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
-    prefetch: bool = True,
 ):
     """Train the box refiner for the trained ``model`` (float32; deterministic for a seed, a
-    model and a thread count). Returns the refiner (eval mode) and an info dict. ``prefetch``:
-    see ``refiner_samples``."""
+    model and a thread count). Returns the refiner (eval mode) and an info dict."""
     from agents.perception.refine import BoxRefiner
 
     if cfg.score_target not in SCORE_TARGETS:
         raise ValueError(f"score_target must be one of {SCORE_TARGETS}, got {cfg.score_target!r}")
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    crops, boxes, labels, blur = refiner_samples(model, cfg, prefetch)
+    crops, boxes, labels, blur = refiner_samples(model, cfg)
     data_s = time.perf_counter() - start
     torch.manual_seed(cfg.seed)
     refiner = BoxRefiner(cfg.width, cfg.blur_input).to(memory_format=torch.channels_last)
