@@ -4,6 +4,9 @@ and the same trained weights as rendering in line."""
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -56,3 +59,36 @@ def test_dense_training_gives_the_same_weights_with_and_without_prefetch() -> No
     # and the frames do matter: another seed trains other weights
     other, _ = train(dataclasses.replace(cfg, seed=1), prefetch=False)
     assert not torch.equal(other.head.weight, inline.head.weight)
+
+
+def _gone(pid: int) -> bool:
+    """Whether process ``pid`` has exited (a zombie waiting to be reaped counts)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return any(line.startswith("State:") and "Z" in line for line in f)
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_child_exits_when_its_parent_dies_without_closing() -> None:
+    """A trainer killed outright leaves no renderer running: the orphaned child, blocked on a
+    full queue, notices its parent is gone and exits (without waiting to flush its queue)."""
+    script = (
+        "import itertools, os\n"
+        "from agents.perception.prefetch import Prefetched\n"
+        "if __name__ == '__main__':\n"
+        # items bigger than a pipe's buffer: the child's queue thread blocks writing them
+        "    items = Prefetched(itertools.repeat, (bytes(1_000_000),), chunk=1, depth=1)\n"
+        "    next(items)\n"
+        "    print(items._proc.pid, flush=True)\n"
+        "    os._exit(0)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True
+    )
+    pid = int(out.stdout.split()[-1])
+    deadline = time.monotonic() + 20.0
+    while not _gone(pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _gone(pid), f"the orphaned training-frame process {pid} is still running"

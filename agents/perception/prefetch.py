@@ -31,6 +31,7 @@ def _put(out: Any, item: tuple[str, Any], parent_pid: int) -> bool:
             return True
         except queue.Full:
             if os.getppid() != parent_pid:  # orphaned: nobody will read
+                out.cancel_join_thread()  # exit without flushing into a pipe nobody reads
                 return False
 
 
