@@ -395,7 +395,8 @@ def refiner_samples(
     metadata ``detect`` takes) and the targets are the smears' boxes: the figure's, half a pixel
     to the right for an even blur (``blur_centre_shift_px``). The frames are rendered in line:
     in a child process (``agents.perception.prefetch``) they came no sooner, since the dense
-    network's inference keeps both cores busy (1100 frames: 22.8 / 24.1 s against 23.4 / 21.7).
+    network's inference keeps both cores busy (1100 frames, two runs each: 22.8 / 24.1 s in
+    line, 23.4 / 21.7 s with the child).
     """
     from agents.perception.blur import blur_centre_shift_px
     from agents.perception.centernet import decode, fuse_batchnorm
