@@ -107,6 +107,7 @@ def test_messages_split_by_transport_block_and_detections_are_one_packet():
     )[0]
     n = tx.send("frame", chunk, step=0, position_m=(0, 0), tx_power_dbm=23, resource_blocks=10)
     assert n == -(-len(encode(chunk)) // transport_block_bytes(10))
+    assert tx.last_message_bytes == len(encode(chunk))  # the size the message log reports
     assert got == [chunk]
     det = Detections(
         "v1",

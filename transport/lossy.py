@@ -81,6 +81,7 @@ class LossyLink:
         self._pending: dict[tuple[str, int], dict[int, bytes | None]] = {}
         self._lock = threading.Lock()
         self._link_cache: dict[tuple[float, float], tuple[list[str], np.ndarray, float]] = {}
+        self.last_message_bytes = 0  # the encoded size of the last message ``send`` published
 
     @property
     def next_seq(self) -> int:
@@ -103,6 +104,7 @@ class LossyLink:
         their size.
         """
         data = encode(message)
+        self.last_message_bytes = len(data)
         if getattr(type(message), "SINGLE_PACKET", False):
             blocks = [data]
         else:

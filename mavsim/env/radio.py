@@ -16,7 +16,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from transport.bus.base import Bus, Subscription
-from transport.codec import encode
 from transport.lossy import LossyLink
 from transport.messages import Message
 
@@ -136,7 +135,7 @@ class Radio:
             resource_blocks=resource_blocks,
         )
         self._published[agent] += n
-        size = len(encode(message))
+        size = self.links[agent].last_message_bytes  # encoded once, by the link
         self._sent.append(SentMessage(step, agent, type(message).__name__, seq, n, size, receivers))
         return n
 
