@@ -150,9 +150,12 @@ def crop_windows_batch(images: torch.Tensor, wins: list[np.ndarray]) -> torch.Te
     if n_max == 0:
         return torch.zeros((0, 3, CROP_ROWS, CROP_COLS))
     grid = torch.full((b, n_max * CROP_ROWS, CROP_COLS, 2), -1.0)
-    for i, win in enumerate(wins):
-        if counts[i]:
-            grid[i, : counts[i] * CROP_ROWS] = _grid(win, h, w)
+    # every window's samples at once (the same arithmetic per window), then image by image
+    rows = _grid(np.concatenate([x for x in wins if x.shape[0]]), h, w)
+    start = 0
+    for i, n in enumerate(counts):
+        grid[i, : n * CROP_ROWS] = rows[start : start + n * CROP_ROWS]
+        start += n * CROP_ROWS
     out = F.grid_sample(
         images.float(), grid, mode="bilinear", padding_mode="border", align_corners=True
     )  # (B, 3, n_max * R, C)
