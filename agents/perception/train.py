@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -252,18 +251,6 @@ def loss_fn(out: torch.Tensor, tgt, cfg: TrainConfig) -> tuple[torch.Tensor, dic
     return total, parts
 
 
-@contextmanager
-def _frames(
-    factory: Callable[..., Iterator[LabelledFrame]], args: tuple, chunk: int, prefetch: bool
-) -> Iterator[Iterator[LabelledFrame]]:
-    """``factory(*args)``'s frames, rendered in a child process with ``prefetch``."""
-    if not prefetch:
-        yield factory(*args)
-        return
-    with Prefetched(factory, args, chunk) as frames:
-        yield frames
-
-
 def train(
     cfg: TrainConfig,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
@@ -281,7 +268,9 @@ def train(
     )
     use_bf16 = cfg.bf16 and bf16_supported()
     args = (cfg.seed, cfg.views_per_scene, tuple(cfg.fogs), cfg.shuffle_buffer)
-    with _frames(shuffled_training_stream, args, cfg.batch, prefetch) as stream:
+    if not prefetch:
+        return _train(cfg, model, shuffled_training_stream(*args), use_bf16, on_step)
+    with Prefetched(shuffled_training_stream, args, cfg.batch) as stream:
         return _train(cfg, model, stream, use_bf16, on_step)
 
 
