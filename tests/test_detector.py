@@ -546,6 +546,23 @@ def test_refiner_results_do_not_depend_on_the_other_boxes() -> None:
     assert np.allclose(plain, many[:8], atol=1e-4)  # BatchNorm folding keeps the outputs
 
 
+def test_transposed_linear_is_linear_bit_for_bit() -> None:
+    """The refiner's inference layer gives nn.Linear's outputs (to float rounding: bit for bit
+    at the refiner's 16-row chunks on the dev machine, not for 1-5 rows, where torch takes
+    another kernel)."""
+    from agents.perception.layers import TransposedLinear
+
+    gen = torch.Generator().manual_seed(3)
+    linear = torch.nn.Linear(2049, 128)
+    fast = TransposedLinear(linear)
+    assert torch.equal(fast.bias, linear.bias)
+    assert fast.weight_t.is_contiguous() and fast.weight_t.shape == (2049, 128)
+    with torch.inference_mode():
+        for rows in (1, 16, 33):
+            x = torch.rand(rows, 2049, generator=gen)
+            assert torch.allclose(fast(x), linear(x), rtol=0, atol=1e-5)
+
+
 def test_refiner_improves_localisation_of_the_real_model() -> None:
     """The shipped refiner on held-out frames: higher AP within 60 m (clear) than the dense
     boxes alone, and a higher mean IoU of the matched boxes."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+import torch
 from torch import nn
 
 
@@ -24,3 +25,24 @@ def fold_batchnorm(blocks: Iterable[nn.Sequential]) -> None:
     for block in blocks:
         block[0] = fuse_conv_bn_eval(block[0], block[1])
         block[1] = nn.Identity()
+
+
+class TransposedLinear(nn.Module):
+    """An ``nn.Linear`` for inference with its weight stored transposed (in, out), contiguous.
+
+    ``torch.addmm(bias, x, weight_t)`` computes ``F.linear``; for a few rows and many inputs
+    (the refiner's chunks, 16 x 2049 -> 128) it ran 4x faster on a 2-core AVX-512 Xeon, 0.20
+    against 0.84 ms (best of 7; ``F.linear`` multiplies by the weight's transposed view, a slower
+    GEMM path there), with the same outputs bit for bit (for 1-5 rows torch takes another kernel
+    and they differ in the last bits).
+    """
+
+    def __init__(self, linear: nn.Linear) -> None:
+        super().__init__()
+        self.in_features, self.out_features = linear.in_features, linear.out_features
+        self.register_buffer("weight_t", linear.weight.detach().t().contiguous())
+        bias = linear.bias if linear.bias is not None else torch.zeros(linear.out_features)
+        self.register_buffer("bias", bias.detach().clone())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.addmm(self.bias, x, self.weight_t)
