@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Callable
 from functools import cache
 from typing import Any, Literal
 
@@ -58,11 +59,12 @@ def encode(message: Message) -> bytes:
     cls = type(message)
     if _BY_KIND.get(getattr(cls, "KIND", -1)) is not cls:
         raise EncodeError(f"not a transport message: {cls.__name__}")
+    wire = _to_wire(message)
     try:
-        _from_wire(cls, _to_wire(message), "")
+        _from_wire(cls, wire, "")
     except DecodeError as exc:
         raise EncodeError(str(exc)) from None
-    data = MAGIC + msgpack.packb([cls.KIND, cls.VERSION, _to_wire(message)], use_bin_type=True)
+    data = MAGIC + msgpack.packb([cls.KIND, cls.VERSION, wire], use_bin_type=True)
     if len(data) > MAX_MESSAGE_BYTES:
         raise EncodeError(f"{cls.__name__} is {len(data)} bytes > {MAX_MESSAGE_BYTES}")
     return data
@@ -117,29 +119,95 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
 
 
 def _from_wire(tp: Any, value: Any, path: str) -> Any:
+    """``value`` checked against ``tp`` and built; a mismatch is a ``DecodeError`` naming
+    where (``path``, then the fields down to the bad one)."""
+    try:
+        return _reader(tp)(value)
+    except _Mismatch as exc:
+        raise DecodeError("schema", f"{path}{exc.where}: {exc.detail}") from None
+
+
+class _Mismatch(Exception):
+    """A wire value that does not fit its type; ``where`` grows as it leaves each field."""
+
+    def __init__(self, detail: str) -> None:
+        self.where = ""
+        self.detail = detail
+
+
+_SCALARS = (int, str, bytes, bool)
+
+
+@cache
+def _reader(tp: Any) -> Callable[[Any], Any]:
+    """A function that checks a wire value against ``tp`` and builds it, made once per type
+    (the type hints are walked here, not for every message)."""
     if dataclasses.is_dataclass(tp):
-        spec = _hints(tp)
-        if not isinstance(value, list) or len(value) != len(spec):
-            raise DecodeError("schema", f"{path}: expected {len(spec)} fields")
-        return tp(*(_from_wire(t, v, f"{path}.{n}") for (n, t), v in zip(spec, value, strict=True)))
+        fields = [(f".{n}", _reader(t)) for n, t in _hints(tp)]
+        n_fields = len(fields)
+
+        def read_dataclass(value: Any) -> Any:
+            if not isinstance(value, list) or len(value) != n_fields:
+                raise _Mismatch(f"expected {n_fields} fields")
+            out = []
+            for (where, read), v in zip(fields, value, strict=True):
+                try:
+                    out.append(read(v))
+                except _Mismatch as exc:
+                    exc.where = where + exc.where
+                    raise
+            return tp(*out)
+
+        return read_dataclass
     origin = typing.get_origin(tp)
     if origin is tuple:
         args = typing.get_args(tp)
-        if not isinstance(value, list | tuple):
-            raise DecodeError("schema", f"{path}: expected an array")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_from_wire(args[0], v, f"{path}[]") for v in value)
-        if len(value) != len(args):
-            raise DecodeError("schema", f"{path}: expected {len(args)} items")
-        return tuple(_from_wire(a, v, f"{path}[]") for a, v in zip(args, value, strict=True))
+            item = _reader(args[0])
+
+            def read_items(value: Any) -> tuple:
+                if not isinstance(value, list | tuple):
+                    raise _Mismatch("expected an array")
+                try:
+                    return tuple([item(v) for v in value])
+                except _Mismatch as exc:
+                    exc.where = "[]" + exc.where
+                    raise
+
+            return read_items
+        items = [_reader(a) for a in args]
+
+        def read_fixed(value: Any) -> tuple:
+            if not isinstance(value, list | tuple):
+                raise _Mismatch("expected an array")
+            if len(value) != len(items):
+                raise _Mismatch(f"expected {len(items)} items")
+            try:
+                return tuple([read(v) for read, v in zip(items, value, strict=True)])
+            except _Mismatch as exc:
+                exc.where = "[]" + exc.where
+                raise
+
+        return read_fixed
     if origin in (typing.Union, types.UnionType):
-        raise DecodeError("schema", f"{path}: unions are not wire types")
+
+        def read_union(value: Any) -> Any:
+            raise _Mismatch("unions are not wire types")
+
+        return read_union
+    name = getattr(tp, "__name__", tp)
     if tp is float:
-        if type(value) is float or type(value) is int:
-            return float(value)
-    elif tp is int or tp is str or tp is bytes or tp is bool:
-        if type(value) is tp:
+
+        def read_float(value: Any) -> float:
+            if type(value) is float or type(value) is int:
+                return float(value)
+            raise _Mismatch(f"expected {name}, got {type(value).__name__}")
+
+        return read_float
+
+    def read_scalar(value: Any) -> Any:
+        if tp in _SCALARS and type(value) is tp:
             return value
-    raise DecodeError(
-        "schema", f"{path}: expected {getattr(tp, '__name__', tp)}, got {type(value).__name__}"
-    )
+        raise _Mismatch(f"expected {name}, got {type(value).__name__}")
+
+    return read_scalar
