@@ -10,7 +10,7 @@ from transport.bus import InProcessBus
 from transport.codec import encode
 from transport.cv2x import CAUSES, Cv2xParams, FixedPdrLinkModel, LinkModel
 from transport.cv2x.transport_block import transport_block_bytes
-from transport.drops import drop_uniform
+from transport.drops import drop_uniform, drop_uniform_one
 from transport.frames import assemble_frame, frame_to_chunks
 from transport.lossy import DELIVERED, LossyLink
 from transport.messages import CameraState, Detections, Heartbeat, ImageBox, WorldObject
@@ -46,6 +46,18 @@ def test_empirical_drop_rate_over_1e5_packets_inside_binomial_interval(distance_
     for cause in CAUSES:
         lo, hi = stats.binom.interval(0.999, n, float(shares[cause][0]))
         assert lo <= int(np.sum(causes == cause)) <= hi, cause
+
+
+def test_one_packet_draw_is_the_vectorised_draw():
+    """``decide`` draws with the scalar path; it must give ``drop_uniform``'s number exactly."""
+    rng = np.random.default_rng(5)
+    seeds = rng.integers(-(2**62), 2**62, 300)
+    steps, seqs = rng.integers(-5, 10**6, 300), rng.integers(0, 10**9, 300)
+    for k, (seed, step, seq) in enumerate(zip(seeds, steps, seqs, strict=True)):
+        receiver = "ego" if k % 2 else int(seed) // 7
+        sender = f"v{k % 11}"
+        want = float(drop_uniform(int(seed), step, sender, receiver, seq, k % 9))
+        assert drop_uniform_one(int(seed), int(step), sender, receiver, int(seq), k % 9) == want
 
 
 def _pair(model, seed=5):

@@ -23,7 +23,7 @@ from transport.bus.keys import topic_key
 from transport.codec import DecodeError, decode, encode
 from transport.cv2x.link import LinkModel
 from transport.cv2x.transport_block import DEFAULT_MCS, split_payload, transport_block_bytes
-from transport.drops import drop_uniform
+from transport.drops import drop_uniform, drop_uniform_one
 from transport.messages import Message, Packet
 
 PositionFn = Callable[[int], tuple[float, float]]
@@ -242,7 +242,7 @@ class LossyLink:
                 self._link_cache.clear()
             self._link_cache[key] = link
         names, edges, pdr = link
-        u = float(drop_uniform(self.seed, step, sender, self.agent, seq, packet_index))
+        u = drop_uniform_one(self.seed, int(step), sender, self.agent, int(seq), int(packet_index))
         which = int(np.sum(u >= edges))
         return (None if which == len(names) else names[which]), pdr
 
