@@ -205,8 +205,10 @@ def _reader(tp: Any) -> Callable[[Any], Any]:
 
         return read_float
 
+    wire_scalar = tp in _SCALARS
+
     def read_scalar(value: Any) -> Any:
-        if tp in _SCALARS and type(value) is tp:
+        if wire_scalar and type(value) is tp:
             return value
         raise _Mismatch(f"expected {name}, got {type(value).__name__}")
 

@@ -43,7 +43,7 @@ def _splitmix_int(x: int) -> int:
 def drop_uniform_one(
     seed: int, step: int, sender: str | int, receiver: str | int, seq: int, packet_index: int
 ) -> float:
-    """``drop_uniform`` for one packet, as a float: the same number, about 20x sooner."""
+    """``drop_uniform`` for one packet, as a float: the same number, about 7x sooner."""
     h = _splitmix_int(seed & _M64)
     for k in (name_hash(sender), name_hash(receiver), step & _M64, seq & _M64, packet_index & _M64):
         h = _splitmix_int(h ^ k)
