@@ -206,6 +206,9 @@ def train_detector_command(
             model, info = train(
                 cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
             )
+        note = budget_note(info["steps_done"], cfg.steps, info["train_s"], time_budget_s)
+        if note:
+            con.print(note, style="yellow", highlight=False, soft_wrap=True)
     refiner = None
     if refined:
         with Progress(*columns, console=con) as progress:
@@ -235,6 +238,24 @@ def train_detector_command(
     typer.echo(
         f"wrote {out}, {card_path(out, preset)} ({info['steps_done']} steps, {info['train_s']} s"
         + (f"; refiner {ref['steps_done']} steps, {ref['train_s']} s)" if ref else ")")
+    )
+
+
+def budget_note(steps_done: int, steps: int, train_s: float, budget_s: float) -> str | None:
+    """A one-line note when the time budget cut the dense network's schedule short, else None.
+
+    The learning rate follows a cosine over all ``steps``; cut at 2129 of 5500 steps (the
+    default on a 2-core CPU without AMX, fp32) it is still at 0.68 of its peak, and those weights
+    reached AP50 0.730 within 60 m in clear weather against the shipped 0.851. ``--steps`` sized
+    to the budget gives a schedule that ends in time.
+    """
+    if steps_done >= steps:
+        return None
+    fit = max(100, int(steps_done * budget_s / max(train_s, 1e-9)) // 100 * 100)
+    return (
+        f"note: the {budget_s:.0f} s budget stopped the dense network at {steps_done} of {steps} "
+        "steps, before its learning rate had annealed (weaker weights than the shipped ones); "
+        f"for a schedule that ends in time on this CPU pass --steps {fit}"
     )
 
 
