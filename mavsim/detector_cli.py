@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -244,18 +245,20 @@ def train_detector_command(
 def budget_note(steps_done: int, steps: int, train_s: float, budget_s: float) -> str | None:
     """A one-line note when the time budget cut the dense network's schedule short, else None.
 
-    The learning rate follows a cosine over all ``steps``; cut at 2129 of 5500 steps (the
-    default on a 2-core CPU without AMX, fp32) it is still at 0.68 of its peak, and those weights
-    reached AP50 0.730 within 60 m in clear weather against the shipped 0.851. ``--steps`` sized
-    to the budget gives a schedule that ends in time.
+    The learning rate follows a cosine over all ``steps``, so a cut run stops before it has
+    annealed, and where it stops depends on the machine's speed at the time: its weights are
+    not reproducible run to run. ``--steps`` sized to the budget gives the whole schedule and
+    the same weights every run (whether they are better was not measured at full length).
     """
     if steps_done >= steps:
         return None
+    lr_share = 0.5 * (1.0 + math.cos(math.pi * (steps_done - 1) / steps))
     fit = max(100, int(steps_done * budget_s / max(train_s, 1e-9)) // 100 * 100)
     return (
         f"note: the {budget_s:.0f} s budget stopped the dense network at {steps_done} of {steps} "
-        "steps, before its learning rate had annealed (weaker weights than the shipped ones); "
-        f"for a schedule that ends in time on this CPU pass --steps {fit}"
+        f"steps, its learning rate still at {lr_share:.2f} of its peak (where it stops depends "
+        f"on this machine's speed, so these weights are not reproducible); --steps {fit} fits "
+        "the budget here and gives the whole schedule, the same weights every run"
     )
 
 

@@ -127,5 +127,5 @@ def test_budget_note_names_the_steps_that_fit() -> None:
     assert budget_note(5500, 5500, 1515.6, 1800.0) is None
     note = budget_note(2129, 5500, 1800.3, 1800.0)
     assert note is not None and "\n" not in note
-    assert "2129 of 5500" in note and "--steps 2100" in note
+    assert "2129 of 5500" in note and "--steps 2100" in note and "0.67 of its peak" in note
     assert "--steps 100" in budget_note(3, 3000, 1900.0, 1800.0)
