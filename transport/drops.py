@@ -13,14 +13,17 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-_MASK = np.uint64(0xFFFFFFFFFFFFFFFF)
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M64 = 0xFFFFFFFFFFFFFFFF
+# splitmix64's constants, shared by the numpy and the Python-int versions
+_GOLDEN_INT, _MUL1_INT, _MUL2_INT = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
+_MASK = np.uint64(_M64)
+_GOLDEN = np.uint64(_GOLDEN_INT)
 
 
 def name_hash(name: str | int) -> int:
     """A stable 64-bit id of an agent name (ints pass through)."""
     if isinstance(name, int):
-        return name & 0xFFFFFFFFFFFFFFFF
+        return name & _M64
     return _str_hash(name)
 
 
@@ -29,14 +32,11 @@ def _str_hash(name: str) -> int:
     return int.from_bytes(hashlib.blake2b(name.encode(), digest_size=8).digest(), "little")
 
 
-_M64 = 0xFFFFFFFFFFFFFFFF
-
-
 def _splitmix_int(x: int) -> int:
     """``_splitmix`` on one Python int (the same 64-bit arithmetic, without numpy's overhead)."""
-    x = (x + 0x9E3779B97F4A7C15) & _M64
-    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _M64
-    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _M64
+    x = (x + _GOLDEN_INT) & _M64
+    x = ((x ^ (x >> 30)) * _MUL1_INT) & _M64
+    x = ((x ^ (x >> 27)) * _MUL2_INT) & _M64
     return x ^ (x >> 31)
 
 
@@ -52,8 +52,8 @@ def drop_uniform_one(
 
 def _splitmix(x: NDArray[np.uint64]) -> NDArray[np.uint64]:
     x = x + _GOLDEN
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(_MUL1_INT)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(_MUL2_INT)
     return x ^ (x >> np.uint64(31))
 
 
