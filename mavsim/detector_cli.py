@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from pathlib import Path
@@ -252,7 +251,9 @@ def budget_note(steps_done: int, steps: int, train_s: float, budget_s: float) ->
     """
     if steps_done >= steps:
         return None
-    lr_share = 0.5 * (1.0 + math.cos(math.pi * (steps_done - 1) / steps))
+    from agents.perception.train import cosine_share
+
+    lr_share = cosine_share(steps_done, steps)
     fit = max(100, int(steps_done * budget_s / max(train_s, 1e-9)) // 100 * 100)
     return (
         f"note: the {budget_s:.0f} s budget stopped the dense network at {steps_done} of {steps} "

@@ -16,7 +16,6 @@ from numpy.typing import ArrayLike, NDArray
 _M64 = 0xFFFFFFFFFFFFFFFF
 # splitmix64's constants, shared by the numpy and the Python-int versions
 _GOLDEN_INT, _MUL1_INT, _MUL2_INT = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
-_MASK = np.uint64(_M64)
 _GOLDEN = np.uint64(_GOLDEN_INT)
 
 

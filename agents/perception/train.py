@@ -251,6 +251,11 @@ def loss_fn(out: torch.Tensor, tgt, cfg: TrainConfig) -> tuple[torch.Tensor, dic
     return total, parts
 
 
+def cosine_share(step: int, steps: int) -> float:
+    """The share of the peak learning rate at ``step`` (1-based) of a cosine over ``steps``."""
+    return 0.5 * (1 + math.cos(math.pi * (step - 1) / steps))
+
+
 def train(
     cfg: TrainConfig,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
@@ -288,7 +293,7 @@ def _train(
     step = 0
     frames_seen = 0
     for step in range(1, cfg.steps + 1):
-        lr = cfg.lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / cfg.steps))
+        lr = cfg.lr * cosine_share(step, cfg.steps)
         for g in opt.param_groups:
             g["lr"] = lr
         frames = [next(stream) for _ in range(cfg.batch)]
@@ -511,7 +516,7 @@ def train_refiner(
     step = 0
     refiner.train()
     for step in range(1, cfg.steps + 1):
-        lr = cfg.lr * 0.5 * (1 + math.cos(math.pi * (step - 1) / cfg.steps))
+        lr = cfg.lr * cosine_share(step, cfg.steps)
         for g in opt.param_groups:
             g["lr"] = lr
         idx = torch.randint(len(x_all), (cfg.batch,), generator=gen)
