@@ -133,7 +133,7 @@ def _grid(win: np.ndarray, h: int, w: int) -> torch.Tensor:
 
 
 def crop_windows_batch(images: torch.Tensor, wins: list[np.ndarray]) -> torch.Tensor:
-    """Bilinear samples of each image's windows, one ``grid_sample`` for the batch.
+    """Bilinear samples of each image's windows, one ``grid_sample`` per image that has any.
 
     Args:
         images: (B, 3, H, W) float in [0, 1].
@@ -144,23 +144,27 @@ def crop_windows_batch(images: torch.Tensor, wins: list[np.ndarray]) -> torch.Te
         convention); samples outside the image repeat the border; values are rounded to 8-bit
         levels, in training and in use alike.
     """
-    b, _, h, w = images.shape
+    _, _, h, w = images.shape
     counts = [int(x.shape[0]) for x in wins]
-    n_max = max(counts, default=0)
-    if n_max == 0:
+    if not any(counts):
         return torch.zeros((0, 3, CROP_ROWS, CROP_COLS))
-    grid = torch.full((b, n_max * CROP_ROWS, CROP_COLS, 2), -1.0)
-    # every window's samples at once (the same arithmetic per window), then image by image
+    # every window's samples at once (the same arithmetic per window), then image by image:
+    # one call per image samples only its own windows (a batch padded to the most windows
+    # of any image sampled 2x as much, for the same values bit for bit)
     rows = _grid(np.concatenate([x for x in wins if x.shape[0]]), h, w)
+    images = images.float()
+    parts = []
     start = 0
     for i, n in enumerate(counts):
-        grid[i, : n * CROP_ROWS] = rows[start : start + n * CROP_ROWS]
+        if not n:
+            continue
+        grid = rows[start : start + n * CROP_ROWS][None]
         start += n * CROP_ROWS
-    out = F.grid_sample(
-        images.float(), grid, mode="bilinear", padding_mode="border", align_corners=True
-    )  # (B, 3, n_max * R, C)
-    out = out.reshape(b, 3, n_max, CROP_ROWS, CROP_COLS).permute(0, 2, 1, 3, 4)
-    crops = torch.cat([out[i, : counts[i]] for i in range(b) if counts[i]])
+        out = F.grid_sample(
+            images[i : i + 1], grid, mode="bilinear", padding_mode="border", align_corners=True
+        )  # (1, 3, n * R, C)
+        parts.append(out.reshape(3, n, CROP_ROWS, CROP_COLS).transpose(0, 1))
+    crops = torch.cat(parts)
     return crops.mul(255.0).round_().div_(255.0).contiguous()
 
 
