@@ -30,6 +30,14 @@ PRESET_HELP = (
     "accurate (the default detector: the dense network and its box refiner) or fast (a network "
     "a quarter the size without the refiner: 3-4x the frames/s, lower AP); names the weights."
 )
+# a setting to evaluate that trains nothing of its own: the fast preset's dense network with
+# the accurate preset's box refiner (agents.perception.centernet.TinyCenterNetBalancedDetector)
+BALANCED = "balanced"
+EVAL_PRESET_HELP = (
+    PRESET_HELP[: -len("; names the weights.")]
+    + ", or balanced (the fast network with the accurate preset's box refiner: about 1.5x the "
+    "default's frames/s); names the weights."
+)
 
 DEFAULT_EVAL_SEEDS = "0-11"
 # kept in step with agents.perception.train.RefinerConfig.time_budget_s and
@@ -67,6 +75,11 @@ PRECISION_HELP = (
 
 
 def _preset(preset: str) -> str:
+    if preset == BALANCED:
+        raise UserError(
+            f"--preset {BALANCED}: nothing of its own to train (the fast preset's network with "
+            "the accurate preset's box refiner); train --preset fast and --preset accurate"
+        )
     if preset not in PRESET_WEIGHTS:
         raise UserError(f"--preset {preset!r}: expected one of {', '.join(PRESET_WEIGHTS)}")
     return preset
@@ -77,13 +90,23 @@ def _weights(weights: Path | None, preset: str) -> Path:
     return weights if weights is not None else PRESET_WEIGHTS[_preset(preset)]
 
 
-def _detector(weights: Path, threshold: float, precision: str = "auto"):
+def _detector(
+    weights: Path,
+    threshold: float,
+    precision: str = "auto",
+    refiner_weights: Path | None = None,
+):
     from agents.perception import TinyCenterNetDetector
 
     if precision not in ("auto", "fp32", "bf16"):
         raise UserError(f"--precision {precision!r}: expected auto, fp32 or bf16")
     try:
-        return TinyCenterNetDetector(weights, score_threshold=threshold, precision=precision)
+        return TinyCenterNetDetector(
+            weights,
+            score_threshold=threshold,
+            precision=precision,
+            refiner_weights=refiner_weights,
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from None
 
@@ -268,9 +291,10 @@ def eval_detector_command(
         str, typer.Option(help="Held-out scene seeds, e.g. 0-11.")
     ] = DEFAULT_EVAL_SEEDS,
     views: Annotated[int, typer.Option(min=1, max=200, help="Views per scene.")] = 10,
-    preset: Annotated[str, typer.Option(help=PRESET_HELP)] = "accurate",
+    preset: Annotated[str, typer.Option(help=EVAL_PRESET_HELP)] = "accurate",
     weights: Annotated[
-        Path | None, typer.Option(help="Weights file (default: the preset's).")
+        Path | None,
+        typer.Option(help="Weights file (default: the preset's; balanced: the fast preset's)."),
     ] = None,
     threshold: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="Operating score threshold.")
@@ -282,7 +306,16 @@ def eval_detector_command(
     from agents.perception.card import eval_table
     from agents.perception.evaluate import evaluate_detector
 
-    det = _detector(_weights(weights, preset), threshold, precision)
+    if preset not in (*PRESET_WEIGHTS, BALANCED):
+        raise UserError(
+            f"--preset {preset!r}: expected one of {', '.join((*PRESET_WEIGHTS, BALANCED))}"
+        )
+    if preset == BALANCED:
+        det = _detector(
+            _weights(weights, "fast"), threshold, precision, refiner_weights=WEIGHTS_PATH
+        )
+    else:
+        det = _detector(_weights(weights, preset), threshold, precision)
     report = evaluate_detector(det, parse_seeds(seeds), views)
     if as_json:
         print(json.dumps(report))
@@ -335,13 +368,15 @@ def bench_detector_command(
     ] = 100,
     weights: Annotated[Path, typer.Option(help="Weights file.")] = WEIGHTS_PATH,
     fast_weights: Annotated[
-        Path, typer.Option(help="Weights file of the other setting (fast preset).")
+        Path,
+        typer.Option(help="Weights file of the other settings' network (fast and balanced)."),
     ] = PRESET_WEIGHTS["fast"],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available,
     in fp32 and (where the CPU runs it natively, then the default) bf16; fp32 also in one call
-    and without the box refiner, for comparison; and the fast preset (default precision)."""
+    and without the box refiner, for comparison; and the fast and balanced settings (default
+    precision)."""
     import torch
 
     from agents.perception.centernet import bf16_supported
@@ -371,10 +406,21 @@ def bench_detector_command(
         "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, blur, repeats)
         if bf16_supported()
         else None,
-        # the other setting: the fast preset's weights, in the default precision
+        # the other settings, in the default precision: the fast preset's weights, and those
+        # with the default's box refiner (balanced)
         "fast": {
             "weights": fast_weights.name,
             **_time_detector(_detector(fast_weights, OPERATING_THRESHOLD), imgs, blur, repeats),
+        },
+        "balanced": {
+            "weights": fast_weights.name,
+            "refiner_weights": weights.name,
+            **_time_detector(
+                _detector(fast_weights, OPERATING_THRESHOLD, refiner_weights=weights),
+                imgs,
+                blur,
+                repeats,
+            ),
         },
     }
     if as_json:
@@ -399,5 +445,10 @@ def bench_detector_command(
     line += (
         f"\nfast preset ({f['weights']}): [bold]{f['frames_per_s']:.0f} frames/s[/bold] batched; "
         f"single image p50 {f['latency_ms_p50']} ms"
+    )
+    b = result["balanced"]
+    line += (
+        f"\nbalanced (the fast network, the default's box refiner): [bold]{b['frames_per_s']:.0f} "
+        f"frames/s[/bold] batched; single image p50 {b['latency_ms_p50']} ms"
     )
     Console().print(line)

@@ -1,4 +1,5 @@
-"""The fast preset: its own shipped weights, training settings, card and CLI."""
+"""The fast preset (its own shipped weights, training settings, card and CLI) and the balanced
+setting (the fast network with the default's box refiner)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,15 @@ import torch
 from agents.perception import (
     FAST_WEIGHTS_PATH,
     WEIGHTS_PATH,
+    TinyCenterNetBalancedDetector,
     TinyCenterNetDetector,
     TinyCenterNetFastDetector,
+    WeightsError,
 )
-from agents.perception.centernet import load_weights
+from agents.perception.centernet import load_weights, to_tensor
 from agents.perception.data import evaluation_set
 from agents.perception.evaluate import evaluate_detector
+from agents.perception.refine import CROP_COLS, CROP_ROWS
 from agents.perception.train import PRESET_REFINER, PRESETS, TrainConfig, preset_config
 
 
@@ -64,8 +68,65 @@ def test_fast_model_is_deterministic_and_scene_nameable(fast: TinyCenterNetFastD
     a, b = fast.detect(imgs), fast.detect(imgs)
     assert all(np.array_equal(x.boxes_xyxy_px, y.boxes_xyxy_px) for x, y in zip(a, b, strict=True))
     assert sum(len(d.scores) for d in a) > 0
-    cls = load_class("agents.perception.centernet:TinyCenterNetFastDetector", "detector")
-    assert issubclass(cls, TinyCenterNetDetector)
+    for name in ("TinyCenterNetFastDetector", "TinyCenterNetBalancedDetector"):
+        cls = load_class(f"agents.perception.centernet:{name}", "detector")
+        assert issubclass(cls, TinyCenterNetDetector)
+
+
+@pytest.fixture(scope="module")
+def balanced() -> TinyCenterNetBalancedDetector:
+    torch.set_num_threads(2)
+    return TinyCenterNetBalancedDetector()
+
+
+def test_balanced_is_the_fast_network_with_the_default_refiner(
+    balanced: TinyCenterNetBalancedDetector, fast: TinyCenterNetFastDetector
+) -> None:
+    default = TinyCenterNetDetector()
+    assert balanced.refiner is not None and default.refiner is not None and balanced.uses_blur
+    crops = torch.rand((16, 3, CROP_ROWS, CROP_COLS), generator=torch.Generator().manual_seed(0))
+    frames = evaluation_set([2], None, views=3)
+    imgs = np.stack([f.image for f in frames])
+    with torch.inference_mode():
+        blur = torch.zeros(16)
+        assert torch.equal(balanced.refiner(crops, blur), default.refiner(crops, blur)), (
+            "not the default's box refiner"
+        )
+        x = to_tensor(imgs)
+        assert torch.equal(balanced.model(x), fast.model(x)), "not the fast preset's network"
+    # the refiner moves the fast network's boxes
+    a = balanced.detect(imgs, blur_px=np.array([f.blur_px for f in frames]))
+    b = fast.detect(imgs)
+    assert sum(len(d.scores) for d in a) > 0
+    assert any(
+        len(x.scores) != len(y.scores) or not np.array_equal(x.boxes_xyxy_px, y.boxes_xyxy_px)
+        for x, y in zip(a, b, strict=True)
+    )
+
+
+def test_balanced_finds_more_than_the_fast_preset(
+    balanced: TinyCenterNetBalancedDetector, fast_report: dict
+) -> None:
+    """The real balanced setting on the small fixed held-out set: the default's refiner lifts
+    the fast network's AP50 within 60 m (0.63 -> 0.82 there), and fog still takes its toll."""
+    report = evaluate_detector(
+        balanced, [0, 1, 2, 3, 4, 5], views=6, fogs={"clear": None, "mor_50m": 50.0}
+    )
+    clear, fog = report["clear"], report["mor_50m"]
+    assert clear["within_60m"]["ap50"] >= 0.75, clear["within_60m"]
+    assert clear["within_60m"]["ap50"] >= fast_report["clear"]["within_60m"]["ap50"] + 0.1
+    assert fog["ap50"] < clear["ap50"], (fog["ap50"], clear["ap50"])
+
+
+def test_a_refiner_file_without_a_refiner_is_named(tmp_path) -> None:
+    with pytest.raises(WeightsError, match=r"tiny_centernet_fast\.pt: no box refiner"):
+        TinyCenterNetDetector(FAST_WEIGHTS_PATH, refiner_weights=FAST_WEIGHTS_PATH)
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(WeightsError, match=r"nope\.pt: detector weights not found"):
+        TinyCenterNetDetector(refiner_weights=missing)
+    # refine=False: no refiner is read at all
+    det = TinyCenterNetDetector(FAST_WEIGHTS_PATH, refiner_weights=missing, refine=False)
+    assert det.refiner is None
 
 
 def test_presets() -> None:
@@ -108,7 +169,11 @@ def test_fast_card_is_its_own_file(tmp_path) -> None:
             ["train-detector", "--preset", "fast", "--refiner-only"],
             "fast preset has no box refiner",
         ),
-        (["eval-detector", "--preset", "tiny"], "--preset 'tiny'"),
+        (
+            ["eval-detector", "--preset", "tiny"],
+            "--preset 'tiny': expected one of accurate, fast, balanced",
+        ),
+        (["train-detector", "--preset", "balanced"], "nothing of its own to train"),
     ],
 )
 def test_preset_errors_are_one_line(args: list[str], fragment: str, capsys) -> None:

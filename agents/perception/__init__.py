@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 _EXPORTS = {
     "FAST_WEIGHTS_PATH": "agents.perception.centernet",
     "WEIGHTS_PATH": "agents.perception.centernet",
+    "TinyCenterNetBalancedDetector": "agents.perception.centernet",
     "TinyCenterNetDetector": "agents.perception.centernet",
     "TinyCenterNetFastDetector": "agents.perception.centernet",
     "TinyCenterNetFp32Detector": "agents.perception.centernet",
@@ -31,6 +32,7 @@ __all__ = [
     "Detector",
     "DetectorInputError",
     "ExternalDetectorError",
+    "TinyCenterNetBalancedDetector",
     "TinyCenterNetDetector",
     "TinyCenterNetFastDetector",
     "TinyCenterNetFp32Detector",
@@ -56,6 +58,7 @@ if TYPE_CHECKING:
     from agents.perception.centernet import (
         FAST_WEIGHTS_PATH,
         WEIGHTS_PATH,
+        TinyCenterNetBalancedDetector,
         TinyCenterNetDetector,
         TinyCenterNetFastDetector,
         TinyCenterNetFp32Detector,

@@ -286,10 +286,14 @@ class TinyCenterNetDetector(Detector):
             network; same boxes). False: one call with the torch threads set.
         refine: run the weights file's box refiner (``agents.perception.refine``) on boxes
             shorter than 48 px. None: where the file has one; True: require it; False: off.
+        refiner_weights: take the box refiner from this weights file instead of ``weights``
+            (it reads windows cut around any network's boxes; ``refine`` then applies to it).
+            None: the class's ``default_refiner_weights`` (None: ``weights``' own).
     """
 
     default_precision = "auto"
     default_weights: Path = WEIGHTS_PATH
+    default_refiner_weights: Path | None = None
 
     def __init__(
         self,
@@ -300,6 +304,7 @@ class TinyCenterNetDetector(Detector):
         precision: str | None = None,
         split_batch: bool = True,
         refine: bool | None = None,
+        refiner_weights: str | os.PathLike[str] | None = None,
     ) -> None:
         super().__init__(score_threshold, nms_iou)
         precision = precision or self.default_precision
@@ -307,6 +312,14 @@ class TinyCenterNetDetector(Detector):
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         weights = self.default_weights if weights is None else weights
         model, refiner = load_weights(weights)
+        if refiner_weights is None:
+            refiner_weights = self.default_refiner_weights
+        if refiner_weights is not None and refine is not False:
+            refiner = load_weights(refiner_weights)[1]
+            if refiner is None:
+                raise WeightsError(
+                    f"{refiner_weights}: no box refiner in this weights file (refiner_weights)"
+                )
         if refine and refiner is None:
             raise WeightsError(f"{weights}: no box refiner in this weights file (refine=True)")
         self.model = fuse_batchnorm(model).to(memory_format=torch.channels_last)
@@ -416,3 +429,13 @@ class TinyCenterNetFastDetector(TinyCenterNetDetector):
     ``agents.detector`` where detection speed matters more than accuracy."""
 
     default_weights = FAST_WEIGHTS_PATH
+
+
+class TinyCenterNetBalancedDetector(TinyCenterNetDetector):
+    """The fast preset's dense network with the default's box refiner (both shipped weights
+    files; nothing of its own to train): about 1.5x the default's frames/s for a few hundredths
+    of AP within 60 m, about 0.2 more than the fast preset (docs/DETECTOR.md). Name it in a
+    scene's ``agents.detector`` where both matter."""
+
+    default_weights = FAST_WEIGHTS_PATH
+    default_refiner_weights = WEIGHTS_PATH
