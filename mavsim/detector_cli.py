@@ -124,7 +124,10 @@ def train_detector_command(
     steps: Annotated[
         int | None,
         typer.Option(
-            min=1, max=1_000_000, help="Optimiser steps (default: the preset's, 5500 or 3000)."
+            min=1,
+            max=1_000_000,
+            help="Optimiser steps (default: the preset's: accurate 5500, or 2000 where the "
+            "CPU trains in float32; fast 3000).",
         ),
     ] = None,
     time_budget_s: Annotated[
@@ -181,6 +184,7 @@ def train_detector_command(
     from agents.perception.train import (
         PRESET_REFINER,
         RefinerConfig,
+        planned_steps,
         preset_config,
         train,
         train_refiner,
@@ -199,7 +203,8 @@ def train_detector_command(
         time_budget_s=time_budget_s,
         threads=n_threads,
         bf16=not fp32,
-        **({} if steps is None else {"steps": steps}),
+        # --steps holds in either precision (the preset's own count differs in float32)
+        **({} if steps is None else {"steps": steps, "fp32_steps": None}),
     )
     con = Console(stderr=True)
     columns = (
@@ -225,11 +230,13 @@ def train_detector_command(
             ) from None
     else:
         with Progress(*columns, console=con) as progress:
-            task = progress.add_task("dense network", total=cfg.steps, loss=float("nan"))
+            task = progress.add_task("dense network", total=planned_steps(cfg), loss=float("nan"))
             model, info = train(
                 cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
             )
-        note = budget_note(info["steps_done"], cfg.steps, info["train_s"], time_budget_s)
+        note = budget_note(
+            info["steps_done"], info["steps_planned"], info["train_s"], time_budget_s
+        )
         if note:
             con.print(note, style="yellow", highlight=False, soft_wrap=True)
     refiner = None

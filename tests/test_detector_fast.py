@@ -3,6 +3,8 @@ setting (the fast network with the default's box refiner)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -194,3 +196,32 @@ def test_budget_note_names_the_steps_that_fit() -> None:
     assert note is not None and "\n" not in note
     assert "2129 of 5500" in note and "--steps 2100" in note and "0.67 of its peak" in note
     assert "--steps 100" in budget_note(3, 3000, 1900.0, 1800.0)
+
+
+@pytest.mark.parametrize("native_bf16", [True, False])
+def test_float32_training_plans_a_whole_schedule(native_bf16: bool, monkeypatch) -> None:
+    """Where the CPU trains in float32 the accurate preset's cosine spans ``fp32_steps`` (it
+    fits the time budget, instead of being cut off part-way); ``--steps`` holds in both."""
+    import agents.perception.train as train_mod
+
+    monkeypatch.setattr(train_mod, "bf16_supported", lambda: native_bf16)
+    accurate = preset_config("accurate")
+    assert train_mod.planned_steps(accurate) == (5500 if native_bf16 else accurate.fp32_steps)
+    assert accurate.fp32_steps is not None and accurate.fp32_steps < accurate.steps
+    assert train_mod.planned_steps(preset_config("fast")) == 3000
+    assert train_mod.planned_steps(preset_config("accurate", steps=7, fp32_steps=None)) == 7
+    assert train_mod.planned_steps(dataclasses.replace(accurate, bf16=False)) == (
+        accurate.fp32_steps
+    )
+
+
+def test_train_anneals_over_the_planned_steps() -> None:
+    """A real float32 run: the cosine runs over ``fp32_steps`` and ends there."""
+    from agents.perception.train import train
+
+    cfg = preset_config(
+        "fast", steps=50, fp32_steps=2, bf16=False, batch=2, shuffle_buffer=4, threads=1
+    )
+    _, info = train(cfg, prefetch=False)
+    assert info["steps_planned"] == info["steps_done"] == 2
+    assert info["history"][0]["lr"] == cfg.lr  # step 1 at the peak (step 2 is not logged)

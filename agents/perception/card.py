@@ -175,8 +175,9 @@ def write_model_card(
 `mavsim train-detector --refiner-only --seed {cfg["seed"]} --out {path.name}` (its own
 `--refiner-budget-s`, {RefinerConfig().time_budget_s:g} s by default; the time it took is
 below). bf16 training needs a CPU with AMX or AVX512_BF16; elsewhere it runs in fp32 (other
-weights), and slower: about 0.8 s a step on a 2-core AVX-512 Xeon without either, so that the
-1800 s budget stops it near 2200 of the 5500 steps."""
+weights), and slower (about 0.8 s a step on a 2-core AVX-512 Xeon without either), so its
+cosine spans {default.fp32_steps} steps instead of {default.steps}: a whole schedule within the
+1800 s budget rather than one cut short."""
         title = "TinyCenterNet pedestrian detector (mavsim)"
     else:
         budget = f"""The {preset} preset: a smaller network than the default detector's and no

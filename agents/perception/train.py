@@ -31,6 +31,11 @@ class TrainConfig:
     preset: str = "accurate"
     seed: int = 0
     steps: int = 5500
+    # the steps where the CPU trains in float32 (no AMX / AVX512_BF16: about 0.8 s a step on
+    # 2 cores, 2.5x bf16's), a whole cosine within the time budget (None: ``steps``). Cut by
+    # the 1800 s budget at 2129 of 5500 steps, the accurate preset scored AP50 within 60 m
+    # 0.730 on the evaluation seeds; a whole cosine over 2100 steps 0.814 (docs/DETECTOR.md).
+    fp32_steps: int | None = 2000
     batch: int = 32
     lr: float = 3e-3
     weight_decay: float = 1e-4
@@ -60,7 +65,13 @@ REFINER_FOGS: tuple[float | None, ...] = (None, None, *TRAIN_FOGS)
 PRESETS = ("accurate", "fast")
 PRESET_DENSE: dict[str, dict] = {
     "accurate": {},
-    "fast": {"widths": (8, 16, 32), "context": 32, "steps": 3000, "fogs": REFINER_FOGS},
+    "fast": {
+        "widths": (8, 16, 32),
+        "context": 32,
+        "steps": 3000,
+        "fp32_steps": None,  # 3000 fp32 steps fit the budget (1321 s on 2 cores)
+        "fogs": REFINER_FOGS,
+    },
 }
 PRESET_REFINER = {"accurate": True, "fast": False}  # whether the preset trains a box refiner
 
@@ -256,6 +267,13 @@ def cosine_share(step: int, steps: int) -> float:
     return 0.5 * (1 + math.cos(math.pi * (step - 1) / steps))
 
 
+def planned_steps(cfg: TrainConfig) -> int:
+    """The steps ``train(cfg)`` plans its cosine over on this CPU: ``cfg.steps`` in bf16,
+    ``cfg.fp32_steps`` (where set) where the CPU trains in float32."""
+    bf16 = cfg.bf16 and bf16_supported()
+    return cfg.steps if bf16 or cfg.fp32_steps is None else int(cfg.fp32_steps)
+
+
 def train(
     cfg: TrainConfig,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
@@ -272,15 +290,17 @@ def train(
         memory_format=torch.channels_last
     )
     use_bf16 = cfg.bf16 and bf16_supported()
+    steps = planned_steps(cfg)
     args = (cfg.seed, cfg.views_per_scene, tuple(cfg.fogs), cfg.shuffle_buffer)
     if not prefetch:
-        return _train(cfg, model, shuffled_training_stream(*args), use_bf16, on_step)
+        return _train(cfg, steps, model, shuffled_training_stream(*args), use_bf16, on_step)
     with Prefetched(shuffled_training_stream, args, cfg.batch) as stream:
-        return _train(cfg, model, stream, use_bf16, on_step)
+        return _train(cfg, steps, model, stream, use_bf16, on_step)
 
 
 def _train(
     cfg: TrainConfig,
+    steps: int,
     model: TinyCenterNet,
     stream: Iterator[LabelledFrame],
     use_bf16: bool,
@@ -292,8 +312,8 @@ def _train(
     history: list[dict[str, float]] = []
     step = 0
     frames_seen = 0
-    for step in range(1, cfg.steps + 1):
-        lr = cfg.lr * cosine_share(step, cfg.steps)
+    for step in range(1, steps + 1):
+        lr = cfg.lr * cosine_share(step, steps)
         for g in opt.param_groups:
             g["lr"] = lr
         frames = [next(stream) for _ in range(cfg.batch)]
@@ -325,6 +345,7 @@ def _train(
     model.eval()
     info = {
         "config": asdict(cfg),
+        "steps_planned": steps,
         "steps_done": step,
         "bf16": use_bf16,
         "frames_seen": frames_seen,
