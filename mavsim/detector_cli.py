@@ -34,9 +34,10 @@ PRESET_HELP = (
 # the accurate preset's box refiner (agents.perception.centernet.TinyCenterNetBalancedDetector)
 BALANCED = "balanced"
 EVAL_PRESET_HELP = (
-    PRESET_HELP[: -len("; names the weights.")]
-    + ", or balanced (the fast network with the accurate preset's box refiner: about 1.5x the "
-    "default's frames/s); names the weights."
+    "accurate (the default detector: the dense network and its box refiner), fast (a network a "
+    "quarter the size without the refiner: 3-4x the frames/s, lower AP) or balanced (the fast "
+    "network with the accurate preset's box refiner: about 1.5x the default's frames/s); names "
+    "the weights."
 )
 
 DEFAULT_EVAL_SEEDS = "0-11"
