@@ -278,7 +278,8 @@ def budget_note(steps_done: int, steps: int, train_s: float, budget_s: float) ->
     The learning rate follows a cosine over all ``steps``, so a cut run stops before it has
     annealed, and where it stops depends on the machine's speed at the time: its weights are
     not reproducible run to run. ``--steps`` sized to the budget gives the whole schedule and
-    the same weights every run (whether they are better was not measured at full length).
+    the same weights every run, and better ones: in fp32 on 2 cores, AP50 within 60 m 0.730 cut
+    at 2129 of 5500 steps, 0.814 over a whole 2100 (docs/DETECTOR.md).
     """
     if steps_done >= steps:
         return None
