@@ -94,17 +94,17 @@ def test_outputs_do_not_depend_on_threads_or_batch(detector: TinyCenterNetDetect
     try:
         torch.set_num_threads(2)
         ref = detector.detect(imgs)
+        singles2 = [detector.detect(im)[0] for im in imgs]  # one image, two threads
         torch.set_num_threads(1)
         one = detector.detect(imgs)
         singles = [detector.detect(im)[0] for im in imgs]
     finally:
         torch.set_num_threads(threads)
     assert sum(len(d) for d in ref) > 0
-    for a, b, c in zip(ref, one, singles, strict=True):
-        assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
-        assert np.array_equal(a.scores, b.scores)
-        assert np.array_equal(a.boxes_xyxy_px, c.boxes_xyxy_px)
-        assert np.array_equal(a.scores, c.scores)
+    for a, *others in zip(ref, one, singles, singles2, strict=True):
+        for b in others:
+            assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
+            assert np.array_equal(a.scores, b.scores)
 
 
 @pytest.mark.parametrize("value", [0, 255])
@@ -494,8 +494,9 @@ def test_split_batch_gives_the_same_boxes() -> None:
         torch.set_num_threads(threads)
     assert sum(len(d) for d in whole) > 0
     for a, b in zip(split, whole, strict=True):
-        assert np.array_equal(a.boxes_xyxy_px, b.boxes_xyxy_px)
-        assert np.array_equal(a.scores, b.scores)
+        # intra-op threads may sum in another order (on AVX2 a score's last bit differed)
+        assert np.allclose(a.boxes_xyxy_px, b.boxes_xyxy_px, rtol=0, atol=1e-4)
+        assert np.allclose(a.scores, b.scores, rtol=0, atol=1e-6)
 
 
 def test_refiner_windows_round_trip_and_sample_pixels() -> None:
@@ -576,17 +577,40 @@ def test_refiner_improves_localisation_of_the_real_model() -> None:
     assert a["mean_iou"] > b["mean_iou"], (a, b)
 
 
-def test_operating_threshold_keeps_what_evaluation_counts() -> None:
+def test_second_refiner_pass_improves_the_real_model() -> None:
+    """Two passes of the refiner (the default) against one, on held-out frames in clear
+    weather: higher AP within 60 m and over the image."""
+    torch.set_num_threads(2)
+    fogs = {"clear": None}
+    seeds = [0, 1, 2, 3, 4, 5]
+    two = evaluate_detector(TinyCenterNetDetector(), seeds, views=6, fogs=fogs)["clear"]
+    one = evaluate_detector(TinyCenterNetDetector(refine_passes=1), seeds, views=6, fogs=fogs)
+    one = one["clear"]
+    assert two["within_60m"]["ap50"] > one["within_60m"]["ap50"], (two, one)
+    assert two["ap50"] > one["ap50"], (two, one)
+
+
+@pytest.mark.parametrize("passes", [0, 5, 1.5, True, "2"])
+def test_refine_passes_is_checked(passes) -> None:
+    with pytest.raises(ValueError, match="refine_passes must be an integer from 1 to 4"):
+        TinyCenterNetDetector(refine_passes=passes)
+
+
+@pytest.mark.parametrize("passes", [1, 2])
+def test_operating_threshold_keeps_what_evaluation_counts(passes: int) -> None:
     """At its operating threshold the detector returns exactly the boxes that evaluation counts
     there: those of a run down to the AP floor whose refined score reaches the threshold (a
-    box the dense head scores below the threshold can be raised above it by the refiner)."""
+    box the dense head scores below the threshold can be raised above it by the refiner), with
+    one refiner pass or two (the NMS between them runs in dense-score order)."""
     from agents.perception.evaluate import AP_SCORE_FLOOR
 
     torch.set_num_threads(2)
     frames = evaluation_set([0, 3], None, 4)
     images = np.stack([f.image for f in frames])
-    op = TinyCenterNetDetector(precision="fp32")
-    low = TinyCenterNetDetector(precision="fp32", score_threshold=AP_SCORE_FLOOR)
+    op = TinyCenterNetDetector(precision="fp32", refine_passes=passes)
+    low = TinyCenterNetDetector(
+        precision="fp32", score_threshold=AP_SCORE_FLOOR, refine_passes=passes
+    )
     n_boxes = 0
     for a, b in zip(op.detect(images), low.detect(images), strict=True):
         keep = b.scores >= op.score_threshold
@@ -754,13 +778,13 @@ def test_candidates_overlap_until_refined(monkeypatch) -> None:
     from agents.perception import centernet
 
     seen: list[np.ndarray] = []
-    real = centernet.refine_batch
+    real = centernet.refine_cascade
 
     def spy(refiner, images, boxes, *args, **kwargs):
         seen.extend(boxes)
         return real(refiner, images, boxes, *args, **kwargs)
 
-    monkeypatch.setattr(centernet, "refine_batch", spy)
+    monkeypatch.setattr(centernet, "refine_cascade", spy)
     torch.set_num_threads(2)
     frames = evaluation_set([0, 1, 2], None, 4)
     det = TinyCenterNetDetector(precision="fp32", score_threshold=0.05)

@@ -15,7 +15,13 @@ from torch import nn
 from agents.perception.blur import estimate_blur_px
 from agents.perception.detector import Detections, Detector, nms_xyxy
 from agents.perception.layers import conv_bn_relu, fold_batchnorm
-from agents.perception.refine import BoxRefiner, candidate_threshold, fuse_refiner, refine_batch
+from agents.perception.refine import (
+    REFINE_PASSES,
+    BoxRefiner,
+    candidate_threshold,
+    fuse_refiner,
+    refine_cascade,
+)
 from mavsim.sensors.camera import blur_kernel_px
 
 STRIDE = 4
@@ -28,6 +34,7 @@ PEAK_WINDOW = 1  # heatmap peak picking window in cells (1: none, box NMS only)
 # refining it never gets the chance. Validation seeds 100-111, clear, AP50 within 60 m:
 # 0.856 at 0.5, 0.860 at 0.65, 0.865 at 0.8 (0.865 at 0.9); 5.5 -> 7.0 refined crops a frame.
 CANDIDATE_NMS_IOU = 0.8
+MAX_REFINE_PASSES = 4  # more passes than this are refused (a third already gave less than two)
 OPERATING_THRESHOLD = 0.5  # chosen for F1 within 60 m on validation seeds 100-111 (not 0-11)
 FUSIONS = ("concat", "add")
 WEIGHTS_PATH = Path(__file__).resolve().parent / "weights" / "tiny_centernet.pt"
@@ -283,12 +290,17 @@ class TinyCenterNetDetector(Detector):
             ``default_precision`` (``"auto"``).
         split_batch: run a batch as one chunk per torch thread, each chunk on its own Python
             thread with one intra-op thread (faster than intra-op threading for this small
-            network; same boxes). False: one call with the torch threads set.
+            network; the same boxes as for any batch size or thread count, a single image
+            included, which runs on one intra-op thread). False: one call with the torch
+            threads set (the boxes may then differ in the last bits).
         refine: run the weights file's box refiner (``agents.perception.refine``) on boxes
             shorter than 48 px. None: where the file has one; True: require it; False: off.
         refiner_weights: take the box refiner from this weights file instead of ``weights``
             (it reads windows cut around any network's boxes; ``refine`` then applies to it).
             None: the class's ``default_refiner_weights`` (None: ``weights``' own).
+        refine_passes: passes of the refiner over each box (``refine.refine_cascade``: the
+            second reads a window centred on the first's box); 1 is the single pass of
+            earlier versions. None: ``refine.REFINE_PASSES`` (2).
     """
 
     default_precision = "auto"
@@ -305,11 +317,21 @@ class TinyCenterNetDetector(Detector):
         split_batch: bool = True,
         refine: bool | None = None,
         refiner_weights: str | os.PathLike[str] | None = None,
+        refine_passes: int | None = None,
     ) -> None:
         super().__init__(score_threshold, nms_iou)
         precision = precision or self.default_precision
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        refine_passes = REFINE_PASSES if refine_passes is None else refine_passes
+        if isinstance(refine_passes, bool) or not isinstance(refine_passes, int) or not (
+            1 <= refine_passes <= MAX_REFINE_PASSES
+        ):
+            raise ValueError(
+                f"refine_passes must be an integer from 1 to {MAX_REFINE_PASSES}, "
+                f"got {refine_passes!r}"
+            )
+        self.refine_passes = refine_passes
         weights = self.default_weights if weights is None else weights
         model, refiner = load_weights(weights)
         if refiner_weights is None:
@@ -359,7 +381,17 @@ class TinyCenterNetDetector(Detector):
         n, h, w, _ = batch.shape
         x = to_tensor(batch)
         workers = min(torch.get_num_threads(), n) if self.split_batch else 1
-        if workers < 2:
+        if workers < 2 and self.split_batch:
+            # one image (or one thread): on one intra-op thread too, as a chunk of a batch
+            # runs. With two, oneDNN (AVX2, fp32) summed in another order and a single image's
+            # scores came out a bit off its batched ones (distributed == in-process needs both)
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                out = self._forward(x)
+            finally:
+                torch.set_num_threads(threads)
+        elif workers < 2:
             out = self._forward(x)
         else:
             # Data-parallel over the batch, one intra-op thread per chunk: this network's maps
@@ -393,7 +425,7 @@ class TinyCenterNetDetector(Detector):
                 kernel = blur_kernel_px(np.where(unknown, 0.0, blur_px))
                 if unknown.any():
                     kernel[unknown] = estimate_blur_px(batch[unknown])
-        boxes, scores = refine_batch(
+        boxes, scores = refine_cascade(
             self.refiner,
             x,
             [d.boxes_xyxy_px for d in dets],
@@ -402,6 +434,8 @@ class TinyCenterNetDetector(Detector):
             w,
             self._workers(torch.get_num_threads()) if self.split_batch else None,
             kernel,
+            self.refine_passes,
+            candidate_iou,
         )
         results = []
         for b, s in zip(boxes, scores, strict=True):

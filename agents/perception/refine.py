@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.perception.blur import blur_centre_shift_px
+from agents.perception.detector import nms_xyxy
 from agents.perception.layers import TransposedLinear, conv_bn_relu, fold_batchnorm
 
 CROP_ROWS = 32  # window samples, rows
@@ -37,6 +38,10 @@ MIN_BOX_HEIGHT_PX = 2.0  # a degenerate box gets a window of at least this heigh
 MAX_HEIGHT_PX = 48.0  # taller boxes are not refined (their stride-4 error is small in IoU)
 CHUNK = 16  # crops per refiner call (fixed shape: results do not depend on the batch)
 RESCORE_WEIGHT = 0.5  # refined score = score^(1 - w) * p^w
+# passes of the refiner over each box (``refine_cascade``): the second reads a window centred
+# on the first's box. Validation seeds 100-111, clear, AP50 within 60 m: the default 0.877 ->
+# 0.892, balanced 0.855 -> 0.870; a third pass gave less than two (0.881, 0.861)
+REFINE_PASSES = 2
 DEFAULT_WIDTH = 16
 
 
@@ -225,6 +230,7 @@ def refine_batch(
     width: int,
     pool: Executor | None = None,
     blur_px: np.ndarray | None = None,
+    rescore_from: list[np.ndarray] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Refine the boxes shorter than ``MAX_HEIGHT_PX`` of a batch of images; rescore them.
 
@@ -237,12 +243,16 @@ def refine_batch(
         blur_px: (B,) each image's blur kernel length in px (``blur_kernel_px`` of the
             camera's blur, or ``estimate_blur_px``), for a refiner with ``blur_input``
             (required there; ignored by one without).
+        rescore_from: per image (n,) the scores a refined box's new score is computed from
+            (``RESCORE_WEIGHT``), where they are not ``scores`` (``refine_cascade``: the dense
+            scores, in every pass). None: ``scores``.
 
     Returns:
         Per image the new boxes (clipped to the image) and scores; taller boxes unchanged.
     """
     h, w = int(height), int(width)
     boxes = [b.astype(np.float32, copy=True) for b in boxes]
+    base = [np.asarray(s, np.float32) for s in (scores if rescore_from is None else rescore_from)]
     scores = [s.astype(np.float32, copy=True) for s in scores]
     small = [(b[:, 3] - b[:, 1]) < MAX_HEIGHT_PX for b in boxes]
     if refiner.blur_input:
@@ -262,7 +272,7 @@ def refine_batch(
     crops = crop_windows_batch(images[:, :, :h, :w], wins)
     out = run_refiner(refiner, crops, pool, feats)
     k = 0
-    for b, s, m, win, kb in zip(boxes, scores, small, wins, blur, strict=True):
+    for b, s, s_in, m, win, kb in zip(boxes, scores, base, small, wins, blur, strict=True):
         n = len(win)
         if not n:
             continue
@@ -276,10 +286,51 @@ def refine_batch(
         new[bad] = b[m][bad]
         p = 1.0 / (1.0 + np.exp(-o[:, 4].astype(np.float64)))
         b[m] = new
-        s[m] = (s[m].astype(np.float64) ** (1.0 - RESCORE_WEIGHT) * p**RESCORE_WEIGHT).astype(
+        s[m] = (s_in[m].astype(np.float64) ** (1.0 - RESCORE_WEIGHT) * p**RESCORE_WEIGHT).astype(
             np.float32
         )
     return boxes, scores
+
+
+def refine_cascade(
+    refiner: BoxRefiner,
+    images: torch.Tensor,
+    boxes: list[np.ndarray],
+    scores: list[np.ndarray],
+    height: int,
+    width: int,
+    pool: Executor | None = None,
+    blur_px: np.ndarray | None = None,
+    passes: int = REFINE_PASSES,
+    between_nms_iou: float = 0.8,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """``refine_batch`` ``passes`` times, each pass on the boxes of the one before.
+
+    A box the first pass moved is read again in a window centred on its new place, and the
+    refiner (trained for one pass) places it closer (Cascade R-CNN's iterative refinement,
+    with one refiner). Each pass rescores from the dense ``scores``: a refined box's score is
+    ``score^(1 - w) * p^w`` with the last pass's ``p``, so ``candidate_threshold`` stays exact.
+    Between passes, boxes that now overlap by more than ``between_nms_iou`` are one pedestrian
+    read twice: NMS keeps the one the dense network scored higher (in dense-score order, a box
+    under the candidate cut never suppresses one above it, so the cut stays exact).
+
+    Args and returns as ``refine_batch``; ``passes`` >= 1 (1: ``refine_batch`` itself).
+    """
+    if passes < 1:
+        raise ValueError(f"passes must be >= 1, got {passes}")
+    dense = [np.asarray(s, np.float32) for s in scores]
+    args = (height, width, pool, blur_px)
+    boxes, new = refine_batch(refiner, images, boxes, dense, *args)
+    for _ in range(passes - 1):
+        keep = [
+            nms_xyxy(b, s, between_nms_iou) if len(s) else np.zeros(0, np.int64)
+            for b, s in zip(boxes, dense, strict=True)
+        ]
+        boxes = [b[k] for b, k in zip(boxes, keep, strict=True)]
+        dense = [s[k] for s, k in zip(dense, keep, strict=True)]
+        new = [s[k] for s, k in zip(new, keep, strict=True)]
+        boxes, new = refine_batch(refiner, images, boxes, new, *args, rescore_from=dense)
+    return boxes, new
 
 
 def candidate_threshold(score_threshold: float) -> float:
