@@ -324,8 +324,10 @@ class TinyCenterNetDetector(Detector):
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         refine_passes = REFINE_PASSES if refine_passes is None else refine_passes
-        if isinstance(refine_passes, bool) or not isinstance(refine_passes, int) or not (
-            1 <= refine_passes <= MAX_REFINE_PASSES
+        if (
+            isinstance(refine_passes, bool)
+            or not isinstance(refine_passes, int)
+            or not (1 <= refine_passes <= MAX_REFINE_PASSES)
         ):
             raise ValueError(
                 f"refine_passes must be an integer from 1 to {MAX_REFINE_PASSES}, "
