@@ -263,6 +263,7 @@ def train_detector_command(
         views,
         detector.score_threshold,
         detector.precision,
+        detector.refine_passes,
     )
     con.print(eval_table(report))
     ref = info.get("refiner")

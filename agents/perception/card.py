@@ -18,6 +18,7 @@ from agents.perception.refine import (
     CROP_COLS,
     CROP_ROWS,
     MAX_HEIGHT_PX,
+    REFINE_PASSES,
     RESCORE_WEIGHT,
     WINDOW_ASPECT,
     WINDOW_PAD_PX,
@@ -131,8 +132,10 @@ def write_model_card(
     views: int,
     threshold: float,
     inference: str = "fp32",
+    refine_passes: int = REFINE_PASSES,
 ) -> None:
-    """Write the model card (``card_path``) and the raw numbers (JSON) next to the weights."""
+    """Write the model card (``card_path``) and the raw numbers (JSON) next to the weights;
+    ``refine_passes``: the refiner passes of the detector the evaluation ran."""
     cfg = train_info["config"]
     widths = "/".join(str(w) for w in cfg.get("widths", (12, 24, 48)))
     context = int(cfg.get("context", 0))
@@ -197,9 +200,17 @@ numbers); float32 on a CPU without AMX / AVX512_BF16, bf16 on one with."""
     )
     fogs = _fog_list(cfg.get("fogs", TRAIN_FOGS))
     refiner = _refiner_text(train_info.get("refiner"))
+    times = "twice" if refine_passes == 2 else f"{refine_passes} times"
+    passes = (
+        ""
+        if refine_passes == 1
+        else f" {times} (each pass on the boxes of the one before, in a window centred on them, "
+        f"after NMS at IoU {CANDIDATE_NMS_IOU:g} in the dense scores' order; each rescored from "
+        "the dense score)"
+    )
     refined = (
-        f"; boxes under {MAX_HEIGHT_PX:g} px then go through the box refiner (below) and box "
-        "NMS runs again (decoding keeps every box whose refined score can still reach the "
+        f"; boxes under {MAX_HEIGHT_PX:g} px then go through the box refiner (below){passes} "
+        "and box NMS runs again (decoding keeps every box whose refined score can still reach the "
         f"threshold: score >= threshold^{1 / (1 - RESCORE_WEIGHT):g}, and the candidates' own "
         f"NMS is looser, IoU {CANDIDATE_NMS_IOU:g}: two pedestrians side by side may overlap "
         "until refined)"
