@@ -347,6 +347,13 @@ def _without_refiner(weights: Path):
     return det
 
 
+def _one_pass(weights: Path, refiner_weights: Path | None = None, precision: str = "fp32"):
+    """The detector with one box-refiner pass instead of two, for comparison."""
+    det = _detector(weights, OPERATING_THRESHOLD, precision, refiner_weights=refiner_weights)
+    det.refine_passes = 1
+    return det
+
+
 def _time_detector(det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> dict:
     """Median batched frames/s (one descheduled burst does not move it), best batch, and the
     single-image latency percentiles; each frame with its camera's blur, as in an episode."""
@@ -413,6 +420,9 @@ def bench_detector_command(
         "fp32_without_refiner": _time_detector(_without_refiner(weights), imgs, blur, repeats)[
             "frames_per_s"
         ],
+        "fp32_one_refiner_pass": _time_detector(_one_pass(weights), imgs, blur, repeats)[
+            "frames_per_s"
+        ],
         "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, blur, repeats)
         if bf16_supported()
         else None,
@@ -431,6 +441,9 @@ def bench_detector_command(
                 blur,
                 repeats,
             ),
+            "one_refiner_pass_frames_per_s": _time_detector(
+                _one_pass(fast_weights, weights, "auto"), imgs, blur, repeats
+            )["frames_per_s"],
         },
     }
     if as_json:
@@ -441,6 +454,7 @@ def bench_detector_command(
         f"{threads} threads, fp32); single image p50 {result['latency_ms_p50']} ms, "
         f"p99 {result['latency_ms_p99']} ms (the batch split over threads; "
         f"{result['fp32_intra_op']:.0f} frames/s in one call with intra-op threads; "
+        f"{result['fp32_one_refiner_pass']:.0f} with one box-refiner pass instead of two; "
         f"{result['fp32_without_refiner']:.0f} frames/s without the box refiner)"
     )
     if result["bf16"]:

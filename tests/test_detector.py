@@ -680,10 +680,13 @@ def test_bench_detector_reports_both_settings() -> None:
     )
     assert result.exit_code == 0, result.output
     out = json.loads(result.output)
-    for key in ("frames_per_s", "fp32_intra_op", "fp32_without_refiner", "latency_ms_p50"):
+    keys = ("frames_per_s", "fp32_intra_op", "fp32_one_refiner_pass", "fp32_without_refiner")
+    for key in (*keys, "latency_ms_p50"):
         assert out[key] > 0, key
     assert out["batch"] == 3 and out["resolution_px"] == [320, 192]
     assert out["fast"]["weights"] == "tiny_centernet_fast.pt" and out["fast"]["frames_per_s"] > 0
+    assert out["balanced"]["frames_per_s"] > 0
+    assert out["balanced"]["one_refiner_pass_frames_per_s"] > 0
 
 
 def test_a_broken_refiner_entry_names_the_path(tmp_path) -> None:
