@@ -40,7 +40,8 @@ CHUNK = 16  # crops per refiner call (fixed shape: results do not depend on the 
 RESCORE_WEIGHT = 0.5  # refined score = score^(1 - w) * p^w
 # passes of the refiner over each box (``refine_cascade``): the second reads a window centred
 # on the first's box. Validation seeds 100-111, clear, AP50 within 60 m: the default 0.877 ->
-# 0.892, balanced 0.855 -> 0.870; a third pass gave less than two (0.881, 0.861)
+# 0.892, balanced 0.855 -> 0.872; a third pass gave less than two (0.881, 0.861; tried without
+# the NMS between passes)
 REFINE_PASSES = 2
 DEFAULT_WIDTH = 16
 
