@@ -14,7 +14,7 @@ from torch import nn
 
 from agents.perception.blur import estimate_blur_px
 from agents.perception.detector import Detections, Detector, nms_xyxy
-from agents.perception.layers import conv_bn_relu, fold_batchnorm
+from agents.perception.layers import conv_bn_relu, fold_batchnorm, one_intra_op_thread
 from agents.perception.refine import (
     REFINE_PASSES,
     BoxRefiner,
@@ -387,12 +387,8 @@ class TinyCenterNetDetector(Detector):
             # one image (or one thread): on one intra-op thread too, as a chunk of a batch
             # runs. With two, oneDNN (AVX2, fp32) summed in another order and a single image's
             # scores came out a bit off its batched ones (distributed == in-process needs both)
-            threads = torch.get_num_threads()
-            torch.set_num_threads(1)
-            try:
+            with one_intra_op_thread():
                 out = self._forward(x)
-            finally:
-                torch.set_num_threads(threads)
         elif workers < 2:
             out = self._forward(x)
         else:
@@ -405,12 +401,8 @@ class TinyCenterNetDetector(Detector):
             # faster: numpy NMS holds the GIL).
             pool = self._workers(workers)
             assert pool is not None
-            threads = torch.get_num_threads()
-            torch.set_num_threads(1)
-            try:
+            with one_intra_op_thread():
                 out = torch.cat(list(pool.map(self._forward, torch.tensor_split(x, workers))))
-            finally:
-                torch.set_num_threads(threads)
         if self.refiner is None:
             return decode(out, self.score_threshold, self.nms_iou, h, w)
         # refining can raise a score: decode down to the lowest score that can still reach the

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 
 import torch
 from torch import nn
@@ -46,3 +47,19 @@ class TransposedLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.addmm(self.bias, x, self.weight_t)
+
+
+@contextmanager
+def one_intra_op_thread() -> Iterator[None]:
+    """Run the block with one torch intra-op thread, the thread count restored after.
+
+    The detector's chunks run this way (side by side on Python threads, or alone): with two
+    intra-op threads oneDNN may sum in another order, and a distributed worker (one thread)
+    must give the in-process boxes bit for bit.
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)

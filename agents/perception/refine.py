@@ -27,7 +27,12 @@ from torch import nn
 
 from agents.perception.blur import blur_centre_shift_px
 from agents.perception.detector import nms_xyxy
-from agents.perception.layers import TransposedLinear, conv_bn_relu, fold_batchnorm
+from agents.perception.layers import (
+    TransposedLinear,
+    conv_bn_relu,
+    fold_batchnorm,
+    one_intra_op_thread,
+)
 
 CROP_ROWS = 32  # window samples, rows
 CROP_COLS = 16  # window samples, columns
@@ -208,17 +213,13 @@ def run_refiner(
         with torch.inference_mode():  # thread-local: entered in the worker
             return refiner(part_k[0], part_k[1])[: part_k[2]].float()
 
-    threads = torch.get_num_threads()
     # one intra-op thread: with two, oneDNN's sums for these small layers came out in another
     # order (a box 1e-6 off), and a distributed worker (one thread) must give the same boxes
-    torch.set_num_threads(1)
-    try:
+    with one_intra_op_thread():
         if pool is not None and len(parts) > 1:
             outs = list(pool.map(one, parts))
         else:
             outs = [one(p) for p in parts]
-    finally:
-        torch.set_num_threads(threads)
     return torch.cat(outs).numpy()
 
 
