@@ -600,3 +600,17 @@ def test_dense_traffic_draws_every_near_vehicle() -> None:
     assert rows.size > 0
     nearest = frame.depth_m[rows, scene.camera.width_px // 2].min()
     assert abs(nearest - gap_m) < 0.1 * gap_m + 0.5
+
+
+def test_render_benchmark_reports_rounds_and_the_floor():
+    from mavsim.bench import RENDER_FLOOR_FRAMES_PER_S, run_render_benchmark
+
+    r = run_render_benchmark(steps=2, rounds=3)
+    assert r["rounds"] == 3 and len(r["frames_per_s_rounds"]) == 3
+    assert r["frames"] == 2 * 11  # ego + 10 volunteers, each round
+    assert min(r["frames_per_s_rounds"]) <= r["frames_per_s"] <= r["frames_per_s_best"]
+    assert r["frames_per_s_best"] == max(r["frames_per_s_rounds"])
+    assert r["floor_frames_per_s"] == RENDER_FLOOR_FRAMES_PER_S
+    assert r["meets_floor"] == (r["frames_per_s"] >= RENDER_FLOOR_FRAMES_PER_S)
+    with pytest.raises(ValueError, match="rounds must be >= 1"):
+        run_render_benchmark(steps=2, rounds=0)
