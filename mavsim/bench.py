@@ -72,14 +72,15 @@ def run_render_benchmark(
                     blur.append(frame.blur_px)
         per_round.append(n / (time.perf_counter() - t_round))
     elapsed = time.perf_counter() - start
+    # rounds, not one pass: a noisy host's speed swings within seconds (the median round)
+    frames_per_s = round(float(np.median(per_round)), 1)
     return {
         "benchmark": "render",
-        # rounds, not one pass: a noisy host's speed swings within seconds (the median round)
-        "frames_per_s": round(float(np.median(per_round)), 1),
+        "frames_per_s": frames_per_s,
         "frames_per_s_best": round(max(per_round), 1),
         "frames_per_s_rounds": [round(x, 1) for x in per_round],
         "floor_frames_per_s": RENDER_FLOOR_FRAMES_PER_S,
-        "meets_floor": bool(np.median(per_round) >= RENDER_FLOOR_FRAMES_PER_S),
+        "meets_floor": frames_per_s >= RENDER_FLOOR_FRAMES_PER_S,
         "frames": n,
         "rounds": rounds,
         "elapsed_s": round(elapsed, 3),
