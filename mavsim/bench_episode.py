@@ -15,6 +15,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from mavsim.overrides import parse_overrides
 from mavsim.scene import DEFAULT_SCENE, load_scene
 
 FLOOR_AGENT_STEPS_PER_S = 200.0
@@ -30,11 +31,15 @@ def cores_available() -> int:
 
 
 def run_episode_benchmark(
-    scene_name: str = DEFAULT_SCENE, steps: int = 100, repeats: int = 2
+    scene_name: str = DEFAULT_SCENE,
+    steps: int = 100,
+    repeats: int = 2,
+    overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Time the scene's episode for ``steps`` steps, without and with a recording (best of
     ``repeats`` each, alternating), after a warm-up episode that loads the detector and the
-    compiled kernels."""
+    compiled kernels. ``overrides``: scene overrides (``KEY.PATH: value``), e.g. another
+    ``episode.agents.detector``."""
     import torch
 
     from mavsim.runner import run_scene
@@ -43,9 +48,9 @@ def run_episode_benchmark(
     torch.set_num_threads(threads)
     from mavsim.hosts import load_class
 
-    scene = load_scene(scene_name, {"episode.steps": steps})
+    scene = load_scene(scene_name, {**(overrides or {}), "episode.steps": steps})
     detector = load_class(scene.episode.agents.detector, "detector")()
-    warm = load_scene(scene_name, {"episode.steps": 5})
+    warm = load_scene(scene_name, {**(overrides or {}), "episode.steps": 5})
     t0 = time.perf_counter()
     run_scene(warm, record_path=None, detector=detector)
     warmup_s = time.perf_counter() - t0
@@ -72,6 +77,7 @@ def run_episode_benchmark(
         "steps": steps,
         "agents": agents,
         "policy": scene.episode.policy,
+        "detector": scene.episode.agents.detector,
         "images_detected_per_step": round(best_plain.timing_s["images_detected"] / steps, 2),
         "wall_s_no_record": round(best_plain.wall_s, 3),
         "wall_s_record": round(best_rec.wall_s, 3),
@@ -100,11 +106,19 @@ def bench_episode_command(
     steps: Annotated[int, typer.Option(min=1, max=10_000, help="Episode steps.")] = 100,
     repeats: Annotated[int, typer.Option(min=1, max=10, help="Runs of each kind.")] = 2,
     scene: Annotated[str, typer.Option(help="Scene name or file.")] = DEFAULT_SCENE,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Scene override KEY.PATH=VALUE, e.g. episode.agents.detector="
+            "agents.perception.centernet:TinyCenterNetBalancedDetector.",
+        ),
+    ] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print JSON only.")] = False,
 ) -> None:
     """Agent-steps per second of an episode (detector on the ego and every sharing helper),
     with and without the Rerun recording, and the .rrd size per step."""
-    out = run_episode_benchmark(scene, steps, repeats)
+    out = run_episode_benchmark(scene, steps, repeats, parse_overrides(set_ or []))
     if json_:
         typer.echo(json.dumps(out, indent=2))
         return
@@ -112,6 +126,7 @@ def bench_episode_command(
     table.add_column("measure")
     table.add_column("value", justify="right")
     for key in (
+        "detector",
         "agent_steps_per_s_no_record",
         "agent_steps_per_s_record",
         "record_share_of_episode",

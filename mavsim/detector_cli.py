@@ -45,6 +45,7 @@ DEFAULT_EVAL_SEEDS = "0-11"
 # agents.perception.centernet.OPERATING_THRESHOLD (tests/test_detector.py checks):
 REFINER_BUDGET_S = 2700.0
 OPERATING_THRESHOLD = 0.5
+DETECTOR_FLOOR_FRAMES_PER_S = 300.0  # the detector issue's floor: batch 11, 320 x 192, 2 cores
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -446,6 +447,16 @@ def bench_detector_command(
             )["frames_per_s"],
         },
     }
+    # the floor, per setting (frames/s is each one's median batch)
+    result["floor_frames_per_s"] = DETECTOR_FLOOR_FRAMES_PER_S
+    result["meets_floor"] = {
+        name: block["frames_per_s"] >= DETECTOR_FLOOR_FRAMES_PER_S
+        for name, block in (
+            ("default", result),
+            ("fast", result["fast"]),
+            ("balanced", result["balanced"]),
+        )
+    }
     if as_json:
         print(json.dumps(result))
         return
@@ -474,5 +485,9 @@ def bench_detector_command(
     line += (
         f"\nbalanced (the fast network, the default's box refiner): [bold]{b['frames_per_s']:.0f} "
         f"frames/s[/bold] batched; single image p50 {b['latency_ms_p50']} ms"
+    )
+    met = result["meets_floor"]
+    line += f"\nfloor {DETECTOR_FLOOR_FRAMES_PER_S:.0f} frames/s batched: " + ", ".join(
+        f"{name} {'met' if ok else 'not met'}" for name, ok in met.items()
     )
     Console().print(line)

@@ -687,6 +687,9 @@ def test_bench_detector_reports_both_settings() -> None:
     assert out["fast"]["weights"] == "tiny_centernet_fast.pt" and out["fast"]["frames_per_s"] > 0
     assert out["balanced"]["frames_per_s"] > 0
     assert out["balanced"]["one_refiner_pass_frames_per_s"] > 0
+    assert out["floor_frames_per_s"] == 300.0
+    for name, block in (("default", out), ("fast", out["fast"]), ("balanced", out["balanced"])):
+        assert out["meets_floor"][name] == (block["frames_per_s"] >= 300.0), name
 
 
 def test_a_broken_refiner_entry_names_the_path(tmp_path) -> None:

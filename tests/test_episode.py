@@ -259,3 +259,23 @@ def test_each_camera_blur_goes_with_its_image() -> None:
     lo, hi = float(blur_length_px(scene.camera, 0.0)), max(blurs) + 1e-4
     assert (told >= lo).all() and (told <= hi).all()
     assert np.isin(np.round(told, 3), np.round(blurs, 3)).mean() > 0.9
+
+
+def test_bench_episode_takes_a_scene_override(capsys) -> None:
+    """``mavsim bench episode --set episode.agents.detector=...`` times the named detector
+    (a short episode); a bad override is a one-line error."""
+    from mavsim import cli
+
+    fast = "agents.perception.centernet:TinyCenterNetFastDetector"
+    args = ["bench", "episode", "--steps", "3", "--repeats", "1", "--json"]
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*args, "--set", f"episode.agents.detector={fast}"])
+    assert exc.value.code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["detector"] == fast and out["steps"] == 3
+    assert out["agent_steps_per_s_no_record"] > 0 and out["rrd_bytes_per_step"] > 0
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*args, "--set", "episode.agents.detector"])
+    assert exc.value.code != 0
+    err = capsys.readouterr().err
+    assert "episode.agents.detector" in err and "Traceback" not in err
