@@ -447,12 +447,12 @@ def bench_detector_command(
             )["frames_per_s"],
         },
     }
-    # the floor, per setting (frames/s is each one's median batch)
+    # the floor, per setting in its default precision (each one's median batch)
     result["floor_frames_per_s"] = DETECTOR_FLOOR_FRAMES_PER_S
     result["meets_floor"] = {
         name: block["frames_per_s"] >= DETECTOR_FLOOR_FRAMES_PER_S
         for name, block in (
-            ("default", result),
+            ("default", result["bf16"] or result),
             ("fast", result["fast"]),
             ("balanced", result["balanced"]),
         )

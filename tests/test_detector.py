@@ -688,7 +688,8 @@ def test_bench_detector_reports_both_settings() -> None:
     assert out["balanced"]["frames_per_s"] > 0
     assert out["balanced"]["one_refiner_pass_frames_per_s"] > 0
     assert out["floor_frames_per_s"] == 300.0
-    for name, block in (("default", out), ("fast", out["fast"]), ("balanced", out["balanced"])):
+    default = out["bf16"] or out  # the default in its default precision
+    for name, block in (("default", default), ("fast", out["fast"]), ("balanced", out["balanced"])):
         assert out["meets_floor"][name] == (block["frames_per_s"] >= 300.0), name
 
 
