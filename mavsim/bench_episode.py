@@ -137,7 +137,10 @@ def bench_episode_command(
         "torch_threads",
         "load_average_1min",
     ):
-        table.add_row(key, str(out[key]))
+        value = out[key]
+        if key == "detector":  # the class name: the import path does not fit a terminal row
+            value = str(value).rpartition(":")[2] or value
+        table.add_row(key, str(value))
     Console().print(table)
     Console().print(
         f"floors: >= {FLOOR_AGENT_STEPS_PER_S:.0f} agent-steps/s, recording <= "
