@@ -1,6 +1,6 @@
 """``python -m mavsim``: the ``mavsim`` command line."""
 
-from mavsim.cli import main
+from mavsim.app.cli import main
 
 if __name__ == "__main__":
     main()

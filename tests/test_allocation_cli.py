@@ -11,8 +11,8 @@ import typer
 from typer.testing import CliRunner
 
 from agents.allocation import AllocationError, AllocationProblem, ChannelSpec
-from mavsim.allocate_cli import allocate_command
-from mavsim.bench_allocation import bench_allocation_command
+from mavsim.app.bench.allocation import bench_allocation_command
+from mavsim.app.commands.allocate import allocate_command
 from mavsim.errors import UserError
 
 app = typer.Typer()

@@ -236,7 +236,7 @@ def test_evaluation_seeds_are_held_out() -> None:
 
 
 def test_eval_detector_cli_json() -> None:
-    from mavsim.cli import app
+    from mavsim.app.cli import app
 
     res = CliRunner().invoke(app, ["eval-detector", "--seeds", "0", "--views", "2", "--json"])
     assert res.exit_code == 0, res.output
@@ -248,7 +248,7 @@ def test_eval_detector_cli_json() -> None:
 
 
 def test_cli_weights_path_matches_the_package() -> None:
-    from mavsim import detector_cli
+    from mavsim.app.commands import detector as detector_cli
 
     assert detector_cli.WEIGHTS_PATH == WEIGHTS_PATH
     from agents.perception import FAST_WEIGHTS_PATH
@@ -660,7 +660,7 @@ def test_train_refiner_small_run_saves_and_loads(tmp_path) -> None:
 
 
 def test_refiner_only_needs_the_training_record(tmp_path, capsys) -> None:
-    from mavsim import cli
+    from mavsim.app import cli
 
     path = tmp_path / "w.pt"
     save_model(load_model(), path)
@@ -673,7 +673,7 @@ def test_refiner_only_needs_the_training_record(tmp_path, capsys) -> None:
 
 def test_bench_detector_reports_both_settings() -> None:
     """``mavsim bench detector --json`` (a few repeats): the default and the comparisons."""
-    from mavsim.cli import app
+    from mavsim.app.cli import app
 
     result = CliRunner().invoke(
         app, ["bench", "detector", "--repeats", "2", "--batch", "3", "--json"]

@@ -63,7 +63,7 @@ def test_fast_model_finds_pedestrians_and_loses_them_in_fog(fast_report: dict) -
 
 
 def test_fast_model_is_deterministic_and_scene_nameable(fast: TinyCenterNetFastDetector) -> None:
-    from mavsim.hosts import load_class
+    from mavsim.app.hosts import load_class
 
     frames = evaluation_set([2], None, views=3)
     imgs = np.stack([f.image for f in frames])
@@ -179,7 +179,7 @@ def test_fast_card_is_its_own_file(tmp_path) -> None:
     ],
 )
 def test_preset_errors_are_one_line(args: list[str], fragment: str, capsys) -> None:
-    from mavsim import cli
+    from mavsim.app import cli
 
     with pytest.raises(SystemExit) as exc:
         cli.main(args)
@@ -189,7 +189,7 @@ def test_preset_errors_are_one_line(args: list[str], fragment: str, capsys) -> N
 
 
 def test_budget_note_names_the_steps_that_fit() -> None:
-    from mavsim.detector_cli import budget_note
+    from mavsim.app.commands.detector import budget_note
 
     assert budget_note(5500, 5500, 1515.6, 1800.0) is None
     note = budget_note(2129, 5500, 1800.3, 1800.0)

@@ -11,9 +11,9 @@ import sys
 import pytest
 import zenoh
 
-from mavsim.distributed import keys
-from mavsim.distributed.run import run_distributed
-from mavsim.episode import Episode
+from mavsim.app.distributed import keys
+from mavsim.app.distributed.run import run_distributed
+from mavsim.app.episode import Episode
 from mavsim.errors import UserError
 from mavsim.recorder import read_recording, verify_rrd
 from mavsim.scene import load_scene
@@ -171,7 +171,7 @@ def test_env_radio_on_a_zenoh_bus_gives_the_in_process_summary(in_process_summar
 def test_workers_started_by_hand_serve_the_run(in_process_summary):
     import threading
 
-    from mavsim.distributed.coordinator import free_loopback_port
+    from mavsim.app.distributed.coordinator import free_loopback_port
 
     port = free_loopback_port()
     endpoint = f"tcp/127.0.0.1:{port}"

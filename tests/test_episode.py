@@ -11,8 +11,8 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 from agents.perception.centernet import TinyCenterNetDetector
+from mavsim.app.episode import Episode
 from mavsim.env import make_aec_env, make_env
-from mavsim.episode import Episode
 from mavsim.recorder import Recorder, read_recording, verify_rrd
 from mavsim.scene import load_scene
 from transport.bus.inprocess import InProcessBus
@@ -216,7 +216,7 @@ def test_recording_holds_every_step_of_every_participating_agent(detector, tmp_p
 
 
 def test_contiguous_reach_stops_at_a_gap():
-    from mavsim.episode import contiguous_reach_m
+    from mavsim.app.episode import contiguous_reach_m
 
     # ego sees 20 m; helpers at 15 m (sees 30 -> 45), 50 m (gap from 45: not reached)
     assert contiguous_reach_m(np.array([50.0, 15.0]), np.array([30.0, 30.0]), 20.0) == 45.0
@@ -264,7 +264,7 @@ def test_each_camera_blur_goes_with_its_image() -> None:
 def test_bench_episode_takes_a_scene_override(capsys) -> None:
     """``mavsim bench episode --set episode.agents.detector=...`` times the named detector
     (a short episode); a bad override is a one-line error."""
-    from mavsim import cli
+    from mavsim.app import cli
 
     fast = "agents.perception.centernet:TinyCenterNetFastDetector"
     args = ["bench", "episode", "--steps", "3", "--repeats", "1", "--json"]

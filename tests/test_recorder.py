@@ -14,8 +14,8 @@ import typer
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
+from mavsim.app.commands.inspect import inspect_command
 from mavsim.errors import UserError
-from mavsim.inspect_cli import inspect_command
 from mavsim.recorder import (
     MessageRecord,
     Recorder,

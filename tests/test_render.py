@@ -603,7 +603,7 @@ def test_dense_traffic_draws_every_near_vehicle() -> None:
 
 
 def test_render_benchmark_reports_rounds_and_the_floor():
-    from mavsim.bench import RENDER_FLOOR_FRAMES_PER_S, run_render_benchmark
+    from mavsim.app.bench.render import RENDER_FLOOR_FRAMES_PER_S, run_render_benchmark
 
     r = run_render_benchmark(steps=2, rounds=3)
     assert r["rounds"] == 3 and len(r["frames_per_s_rounds"]) == 3

@@ -15,13 +15,13 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from mavsim.app.reproduce import reproduce_command
+from mavsim.app.reproduce.aggregate import allocation_tables, selection_tables, table1
+from mavsim.app.reproduce.command import run_reproduction
+from mavsim.app.reproduce.plan import QUICK, TABLE1_OVERRIDES, build_plan
+from mavsim.app.reproduce.stats import mean_ci, paired_diff_ci
+from mavsim.app.reproduce.tasks import run_task
 from mavsim.errors import UserError
-from mavsim.reproduce import reproduce_command
-from mavsim.reproduce.aggregate import allocation_tables, selection_tables, table1
-from mavsim.reproduce.command import run_reproduction
-from mavsim.reproduce.plan import QUICK, TABLE1_OVERRIDES, build_plan
-from mavsim.reproduce.stats import mean_ci, paired_diff_ci
-from mavsim.reproduce.tasks import run_task
 
 CLAIM_A_SEEDS = (0, 1, 2)
 CLAIM_A_STEPS = 25

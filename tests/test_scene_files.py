@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mavsim import cli
+from mavsim.app import cli
 from mavsim.errors import UserError
 from mavsim.scene import DEFAULT_SCENE, Scene, SceneError, load_scene, parse_scene
 from mavsim.scene.fields import schema_rows
@@ -97,12 +97,12 @@ GENERATED_CASES: dict[str, tuple[Callable[[Path], None] | None, tuple[str, ...]]
 
 
 def run_cli(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m mavsim.cli ARGS`` as a user would, without colours."""
+    """Run ``python -m mavsim.app.cli ARGS`` as a user would, without colours."""
     env = {k: v for k, v in os.environ.items() if k not in ("FORCE_COLOR", "MAVSIM_DEBUG")}
     env["NO_COLOR"] = "1"
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     return subprocess.run(
-        [sys.executable, "-m", "mavsim.cli", *map(str, args)],
+        [sys.executable, "-m", "mavsim.app.cli", *map(str, args)],
         capture_output=True,
         text=True,
         cwd=cwd or REPO,

@@ -11,9 +11,9 @@ import typer
 from typer.testing import CliRunner
 
 from agents.selection.instances import random_instance
-from mavsim.bench_selection import bench_selection_command
+from mavsim.app.bench.selection import bench_selection_command
+from mavsim.app.commands.select import select_command
 from mavsim.errors import UserError
-from mavsim.select_cli import select_command
 
 app = typer.Typer()
 app.command()(select_command)

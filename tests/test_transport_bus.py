@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from mavsim.bench_transport import free_tcp_port
+from mavsim.app.bench.transport import free_tcp_port
 from transport.bus import BusClosedError, InProcessBus, ZenohBus, ZenohBusConfig, key_matches
 from transport.bus.keys import topic_key
 from transport.cv2x import LinkModel

@@ -9,8 +9,8 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from mavsim.bench_transport import bench_transport_command
-from mavsim.channel_cli import channel_command
+from mavsim.app.bench.transport import bench_transport_command
+from mavsim.app.commands.channel import channel_command
 from mavsim.errors import UserError
 from transport.cv2x import Cv2xParams, LinkModel
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mavsim.distributed.wire import (
+from mavsim.app.distributed.wire import (
     WireError,
     decode_observations,
     decode_reply,

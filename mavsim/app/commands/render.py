@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import typer
 
+from mavsim.app.overrides import parse_overrides
 from mavsim.errors import UserError
-from mavsim.overrides import parse_overrides
 from mavsim.scene import DEFAULT_SCENE, load_scene
 from mavsim.seeding import rng_for
 from mavsim.sensors import Frame, Renderer

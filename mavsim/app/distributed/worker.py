@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import queue
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from mavsim.distributed import keys
-from mavsim.distributed.wire import WireError, decode_observations, encode_reply
+from mavsim.app.distributed import keys
+from mavsim.app.distributed.wire import WireError, decode_observations, encode_reply
 from mavsim.errors import UserError
 
 MAX_SCENE_BYTES = 1 << 20
@@ -77,8 +76,8 @@ def run_worker(
     import torch
     import zenoh
 
+    from mavsim.app.hosts import load_class, make_behaviours, think
     from mavsim.env import spaces as sp
-    from mavsim.hosts import load_class, make_behaviours, think
     from mavsim.seeding import rng_for
     from mavsim.sensors import Renderer
     from mavsim.world import World
@@ -166,9 +165,3 @@ def run_worker(
             if recorder is not None:
                 recorder.close()
     return stats
-
-
-def main(argv: list[str] | None = None) -> int:  # pragma: no cover - thin wrapper
-    from mavsim.cli import main as cli_main
-
-    return cli_main(["agent", *(argv if argv is not None else sys.argv[1:])])

@@ -13,8 +13,8 @@ import typer
 
 from agents.selection import SOLVER_NAMES, SelectionError, SelectionProblem, solve
 from agents.selection.from_world import problem_from_world
+from mavsim.app.json_input import read_json_file
 from mavsim.errors import UserError
-from mavsim.json_input import read_json_file
 from mavsim.scene import DEFAULT_SCENE, load_scene
 from mavsim.seeding import rng_for
 from mavsim.world import World

@@ -11,8 +11,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from mavsim.app.overrides import parse_overrides
 from mavsim.errors import UserError
-from mavsim.overrides import parse_overrides
 from mavsim.scene import DEFAULT_SCENE, Scene, load_scene
 from mavsim.scene.schema import POLICIES
 
@@ -32,7 +32,7 @@ def run_scene(
     detector: Any = None,
 ) -> Any:
     """Run one episode (recording to ``record_path`` unless None); returns the EpisodeResult."""
-    from mavsim.episode import Episode
+    from mavsim.app.episode import Episode
     from mavsim.recorder import Recorder
 
     recorder = None
@@ -139,7 +139,7 @@ def run_command(
     ) as progress:
         diagnostics = None
         if distributed:
-            from mavsim.distributed.run import run_distributed
+            from mavsim.app.distributed.run import run_distributed
 
             out_d = run_distributed(
                 sc,

@@ -18,7 +18,7 @@ from mavsim.errors import UserError
 # agents (and torch) are imported inside the commands: `mavsim scene ...` stays fast.
 # The default weights path, kept in step with agents.perception.centernet.WEIGHTS_PATH:
 WEIGHTS_PATH = (
-    Path(__file__).resolve().parents[1] / "agents" / "perception" / "weights" / "tiny_centernet.pt"
+    Path(__file__).resolve().parents[3] / "agents" / "perception" / "weights" / "tiny_centernet.pt"
 )
 # each preset's weights (agents.perception.centernet.WEIGHTS_PATH, FAST_WEIGHTS_PATH) and
 # presets (agents.perception.train.PRESETS), kept in step (tests/test_detector.py checks):

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from mavsim.reproduce.tasks import ALLOCATION_SOLVERS
+from mavsim.app.reproduce.tasks import ALLOCATION_SOLVERS
 
 SELECTION_STYLE = {
     "proposed": ("C0", "o"),

@@ -15,7 +15,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from mavsim.overrides import parse_overrides
+from mavsim.app.overrides import parse_overrides
 from mavsim.scene import DEFAULT_SCENE, load_scene
 
 FLOOR_AGENT_STEPS_PER_S = 200.0
@@ -42,11 +42,11 @@ def run_episode_benchmark(
     ``episode.agents.detector``."""
     import torch
 
-    from mavsim.runner import run_scene
+    from mavsim.app.runner import run_scene
 
     threads = cores_available()
     torch.set_num_threads(threads)
-    from mavsim.hosts import load_class
+    from mavsim.app.hosts import load_class
 
     scene = load_scene(scene_name, {**(overrides or {}), "episode.steps": steps})
     detector = load_class(scene.episode.agents.detector, "detector")()

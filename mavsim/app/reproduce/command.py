@@ -14,11 +14,11 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from mavsim.app.reproduce.aggregate import build_tables
+from mavsim.app.reproduce.plan import Plan, build_plan, tasks_for
+from mavsim.app.reproduce.plan import run_tasks as _run_tasks
+from mavsim.app.reproduce.stats import CI_METHOD, fmt_ci
 from mavsim.errors import UserError
-from mavsim.reproduce.aggregate import build_tables
-from mavsim.reproduce.plan import Plan, build_plan, tasks_for
-from mavsim.reproduce.plan import run_tasks as _run_tasks
-from mavsim.reproduce.stats import CI_METHOD, fmt_ci
 
 DEFAULT_OUT = Path("recordings/reproduce")
 
@@ -273,8 +273,8 @@ def run_reproduction(
     }
     tables["meta"] = meta
     out.mkdir(parents=True, exist_ok=True)
-    from mavsim.reproduce.figures import write_figures  # matplotlib: only when reproducing
-    from mavsim.reproduce.rrd import write_rrd
+    from mavsim.app.reproduce.figures import write_figures  # matplotlib: only when reproducing
+    from mavsim.app.reproduce.rrd import write_rrd
 
     figures = write_figures(tables, out)
     files = write_tables(tables, out)

@@ -5,7 +5,7 @@ anything else is a one-line internal error with exit code 1 (``MAVSIM_DEBUG=1`` 
 traceback). Typer's own usage errors keep exit code 2.
 
 Command modules must not import this module: they define their own ``typer.Typer`` or command
-function and are registered below (see "Further commands"), so ``python -m mavsim.cli`` and the
+function and are registered below (see "Further commands"), so ``python -m mavsim.app.cli`` and the
 ``mavsim`` script see the same commands.
 """
 
@@ -25,25 +25,26 @@ from rich.table import Table
 from rich.text import Text
 
 from mavsim import __version__
-from mavsim.allocate_cli import allocate_command
-from mavsim.bench import bench_app
-from mavsim.bench_allocation import bench_allocation_command
-from mavsim.bench_episode import bench_episode_command
-from mavsim.bench_selection import bench_selection_command
-from mavsim.bench_transport import bench_transport_command
-from mavsim.channel_cli import channel_command
-from mavsim.detector_cli import (
+from mavsim.app.bench.allocation import bench_allocation_command
+from mavsim.app.bench.episode import bench_episode_command
+from mavsim.app.bench.render import bench_app
+from mavsim.app.bench.selection import bench_selection_command
+from mavsim.app.bench.transport import bench_transport_command
+from mavsim.app.commands.allocate import allocate_command
+from mavsim.app.commands.channel import channel_command
+from mavsim.app.commands.detector import (
     bench_detector_command,
     eval_detector_command,
     train_detector_command,
 )
-from mavsim.distributed.bench import bench_distributed_command
-from mavsim.distributed.cli import agent_command
+from mavsim.app.commands.inspect import inspect_command
+from mavsim.app.commands.render import gallery_command, render_command
+from mavsim.app.commands.select import select_command
+from mavsim.app.distributed.bench import bench_distributed_command
+from mavsim.app.distributed.cli import agent_command
+from mavsim.app.reproduce import reproduce_command
+from mavsim.app.runner import run_command
 from mavsim.errors import UserError
-from mavsim.inspect_cli import inspect_command
-from mavsim.render_cli import gallery_command, render_command
-from mavsim.reproduce import reproduce_command
-from mavsim.runner import run_command
 from mavsim.scene import (
     DEFAULT_SCENE,
     SceneError,
@@ -53,7 +54,6 @@ from mavsim.scene import (
 )
 from mavsim.scene.fields import FieldRow, schema_sections
 from mavsim.scene.loader import REPO_SCENES_DIR
-from mavsim.select_cli import select_command
 
 EXIT_USER_ERROR = 2
 EXIT_INTERNAL_ERROR = 1
@@ -213,7 +213,7 @@ def _schema_line(row: FieldRow) -> Text:
 
 
 # ---------------------------------------------------------------------------------------------
-# Further commands, defined in their own modules (which must not import mavsim.cli).
+# Further commands, defined in their own modules (which must not import mavsim.app.cli).
 # ---------------------------------------------------------------------------------------------
 
 app.add_typer(bench_app, name="bench")

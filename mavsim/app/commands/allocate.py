@@ -12,8 +12,8 @@ from typing import Annotated, Any
 import typer
 
 from agents.allocation import SOLVER_NAMES, AllocationError, AllocationProblem, solve
+from mavsim.app.json_input import read_json_file
 from mavsim.errors import UserError
-from mavsim.json_input import read_json_file
 from mavsim.seeding import rng_for
 
 MAX_INSTANCE_BYTES = 16 * 1024 * 1024

@@ -75,14 +75,14 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
 def _detector(path: str) -> Any:
     """One detector per worker process and class (loading weights once)."""
     if path not in _DETECTORS:
-        from mavsim.episode import load_class
+        from mavsim.app.hosts import load_class
 
         _DETECTORS[path] = load_class(path, "detector")()
     return _DETECTORS[path]
 
 
 def _episode(task: dict[str, Any]) -> dict[str, Any]:
-    from mavsim.episode import Episode
+    from mavsim.app.episode import Episode
     from mavsim.scene import load_scene
 
     overrides = dict(task["overrides"])
@@ -206,7 +206,7 @@ def _snapshot(task: dict[str, Any]) -> dict[str, Any]:
 
 
 def _solvers(task: dict[str, Any]) -> dict[str, Any]:
-    from mavsim.bench_selection import run_selection_benchmark
+    from mavsim.app.bench.selection import run_selection_benchmark
 
     res = run_selection_benchmark(
         reps=int(task["reps"]),
@@ -226,7 +226,7 @@ def _solvers(task: dict[str, Any]) -> dict[str, Any]:
 def _allocation(task: dict[str, Any]) -> dict[str, Any]:
     """``mavsim bench allocation``'s three sweeps for one helper draw (one seed)."""
     from agents.allocation import AllocationProblem
-    from mavsim.bench_allocation import (
+    from mavsim.app.bench.allocation import (
         SWEEP_M,
         SWEEP_PT_MW,
         SWEEP_WT,

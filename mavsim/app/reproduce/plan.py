@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-from mavsim.reproduce.tasks import init_worker, run_task
+from mavsim.app.reproduce.tasks import init_worker, run_task
 
 FOG_MOR_M = 80.0
 TABLE1_OVERRIDES: dict[str, Any] = {
@@ -235,7 +235,7 @@ def run_tasks(
     """Run tasks over a ``spawn`` process pool (in this process when ``workers`` is 1).
 
     Args:
-        tasks: plain-dict tasks (see ``mavsim.reproduce.tasks.run_task``).
+        tasks: plain-dict tasks (see ``mavsim.app.reproduce.tasks.run_task``).
         workers: processes (default ``os.cpu_count()``).
         on_done: called with each finished result, in completion order.
 

@@ -35,7 +35,7 @@ def agent_command(
     step with the agents' actions and detections, leave when the env ends the run."""
     import os
 
-    from mavsim.distributed.worker import run_worker
+    from mavsim.app.distributed.worker import run_worker
 
     names = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
     stats = run_worker(

@@ -1,4 +1,4 @@
-"""Where the agents think: in this process (``LocalAgents``) or in workers (mavsim.distributed).
+"""Where the agents think: in this process (``LocalAgents``) or in workers (mavsim.app.distributed).
 
 A host turns the observations of a step into the agents' actions, the detections each agent's
 detector produced and the ego's report of what it did (``agents.behaviour.ego.EgoStep``).

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mavsim.distributed import keys
-from mavsim.distributed.coordinator import (
+from mavsim.app.distributed import keys
+from mavsim.app.distributed.coordinator import (
     DistributedAgents,
     assign,
     free_loopback_port,
@@ -56,7 +56,7 @@ def run_distributed(
     after each step (tests kill workers or inject bytes there)."""
     import zenoh
 
-    from mavsim.episode import Episode
+    from mavsim.app.episode import Episode
     from mavsim.recorder import Recorder, merge_recordings, verify_rrd
 
     if workers < 0 or workers > 64:

@@ -1,6 +1,6 @@
 """The env side of a distributed run: agents live in worker processes, reached over zenoh only.
 
-``DistributedAgents`` is an ``AgentHost`` (mavsim/hosts.py): each step it publishes every
+``DistributedAgents`` is an ``AgentHost`` (mavsim/app/hosts.py): each step it publishes every
 live worker's observation bundle, renders the next step's frames while the workers think
 (frames depend on world time only), and waits for the replies until the step deadline. A worker
 whose liveliness token disappears is dead from that step on; a worker that misses the deadline
@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 
 from agents.behaviour.ego import EgoStep
-from mavsim.distributed import keys
-from mavsim.distributed.wire import WireError, decode_reply, encode_observations
+from mavsim.app.distributed import keys
+from mavsim.app.distributed.wire import WireError, decode_reply, encode_observations
+from mavsim.app.hosts import EGO, HostStep
 from mavsim.errors import UserError
-from mavsim.hosts import EGO, HostStep
 from mavsim.scene.schema import Scene
 
 MAX_QUERY_BYTES = 4096

@@ -1,11 +1,11 @@
 """``mavsim reproduce``: the paper's tables and figures, Monte Carlo over seeds, with 95 % CIs.
 
-A composition root like ``mavsim/runner.py``: it wires episodes (``mavsim.episode``), helper
+A composition root like ``mavsim/app/runner.py``: it wires episodes (``mavsim.app.episode``), helper
 selection (``agents.selection``), resource allocation (``agents.allocation``) and the C-V2X
 link model (``transport.cv2x``). ``reproduce_command`` is the typer command.
 """
 
-from mavsim.reproduce.command import reproduce_command
-from mavsim.reproduce.plan import Plan, build_plan, run_plan
+from mavsim.app.reproduce.command import reproduce_command
+from mavsim.app.reproduce.plan import Plan, build_plan, run_plan
 
 __all__ = ["Plan", "build_plan", "reproduce_command", "run_plan"]

@@ -13,7 +13,7 @@ import numpy as np
 import typer
 from rich.console import Console
 
-from mavsim.overrides import parse_overrides
+from mavsim.app.overrides import parse_overrides
 from mavsim.scene import DEFAULT_SCENE, load_scene
 from mavsim.seeding import rng_for
 from mavsim.sensors import Renderer

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from mavsim.reproduce.plan import OBJECTIVE_POLICIES, TABLE2_POLICIES
-from mavsim.reproduce.stats import mean_ci, paired_diff_ci
-from mavsim.reproduce.tasks import ALLOCATION_SOLVERS, SELECTION_METHODS
+from mavsim.app.reproduce.plan import OBJECTIVE_POLICIES, TABLE2_POLICIES
+from mavsim.app.reproduce.stats import mean_ci, paired_diff_ci
+from mavsim.app.reproduce.tasks import ALLOCATION_SOLVERS, SELECTION_METHODS
 
 METRICS = ("iou", "recall", "f1", "precision", "ap", "iou_over_truth", "best_iou")
 PAPER_TABLE1 = {

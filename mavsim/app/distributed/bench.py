@@ -26,10 +26,10 @@ def run_distributed_benchmark(
     checks that every summary is the same."""
     import torch
 
-    from mavsim.bench_episode import cores_available
-    from mavsim.distributed.run import run_distributed
-    from mavsim.hosts import load_class
-    from mavsim.runner import run_scene
+    from mavsim.app.bench.episode import cores_available
+    from mavsim.app.distributed.run import run_distributed
+    from mavsim.app.hosts import load_class
+    from mavsim.app.runner import run_scene
 
     scene = load_scene(scene_name, {"episode.steps": steps})
     torch.set_num_threads(cores_available())

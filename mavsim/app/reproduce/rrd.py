@@ -8,7 +8,7 @@ from typing import Any
 
 import rerun as rr
 
-from mavsim.reproduce.tasks import ALLOCATION_SOLVERS
+from mavsim.app.reproduce.tasks import ALLOCATION_SOLVERS
 
 
 def _scalar(stream: rr.RecordingStream, timeline: str, entity: str, xs: list, blocks: list):
@@ -27,7 +27,7 @@ def write_rrd(path: Path, tables: dict[str, Any], figures: list[Path], report_md
 
     Args:
         path: output file.
-        tables: the reproduction's tables (``mavsim.reproduce.aggregate.build_tables``).
+        tables: the reproduction's tables (``mavsim.app.reproduce.aggregate.build_tables``).
         figures: PNG files, logged as encoded images under ``figures/<name>``.
         report_md: a markdown summary, logged as a text document.
     """

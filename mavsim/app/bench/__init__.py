@@ -1,0 +1,1 @@
+"""The ``mavsim bench ...`` benchmarks, a module per benchmark."""

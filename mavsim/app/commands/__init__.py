@@ -1,0 +1,1 @@
+"""The ``mavsim`` subcommands, a module per command group."""
