@@ -1,8 +1,8 @@
 """The packages' one-way imports, read from the source (every import statement, also the ones
 inside functions): ``transport`` imports neither ``mavsim`` nor ``agents``; the core of
-``mavsim`` (everything outside the composition root ``mavsim.app`` and the pytest plugin
-``mavsim.testing``, which builds on it, and ``python -m mavsim``) imports neither ``agents`` nor the composition root;
-``agents`` never imports the composition root."""
+``mavsim`` imports neither ``agents`` nor the composition root (the core is everything outside
+``mavsim.app``, the pytest plugin ``mavsim.testing`` and ``python -m mavsim``); ``agents``
+never imports the composition root."""
 
 from __future__ import annotations
 
