@@ -252,3 +252,18 @@ def test_mismatched_scores_fail_at_log_step(tmp_path: Path) -> None:
             rec.log_step(bad)
         rec.log_step(record)  # nothing of the bad step was buffered
     assert read_recording(tmp_path / "bad.rrd").steps == 1
+
+
+def test_fused_detection_outside_the_image_is_logged_without_its_box(tmp_path: Path) -> None:
+    """Issue 29 finding 4: a fused detection with no box in the ego's image (NaN row) used to
+    fail the recording with 'fused_scores has 3 values for 2 boxes'."""
+    record = _records()[0]
+    n = len(record.fused_scores)
+    assert n >= 2
+    boxes = np.array(record.fused_ego_image_xyxy_px, dtype=np.float64)
+    boxes[0] = np.nan
+    partial = dataclasses.replace(record, fused_ego_image_xyxy_px=boxes)
+    with Recorder(tmp_path / "nan.rrd", recording_id="nan") as rec:
+        _static(rec, AGENTS)
+        rec.log_step(partial)
+    assert read_recording(tmp_path / "nan.rrd").steps == 1

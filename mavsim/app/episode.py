@@ -291,7 +291,7 @@ class Episode:
                 cameras=tuple(cams),
                 fused_bev_xy_m=ego_step.fused.foot_xy_m,
                 fused_scores=ego_step.fused.score,
-                fused_ego_image_xyxy_px=fused_boxes[np.isfinite(fused_boxes).all(axis=1)],
+                fused_ego_image_xyxy_px=fused_boxes,
                 links={a: float(np.mean(v)) for a, v in link_ok.items()},
                 messages=msgs,
                 selection=sel,

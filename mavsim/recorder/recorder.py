@@ -293,6 +293,9 @@ class Recorder:
             self._log_camera(step, t_s, cam)
         if owns_world:
             fused = _boxes(rec.fused_ego_image_xyxy_px)
+            # a fused detection outside the ego's image has no box there: drop it with its score
+            in_image = np.isfinite(fused).all(axis=1)
+            fused = fused[in_image]
             self._row(
                 "ego/fused/image",
                 rr.Boxes2D,
@@ -301,7 +304,7 @@ class Recorder:
                 len(fused),
                 centers=_centers(fused),
                 half_sizes=_half_sizes(fused),
-                labels=_score_labels(rec.fused_scores),
+                labels=_score_labels(np.asarray(rec.fused_scores).reshape(-1)[in_image]),
             )
             self._log_links(step, t_s, rec)
         for msg in rec.messages:

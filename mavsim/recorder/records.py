@@ -79,7 +79,8 @@ class StepRecord:
         cameras: The agents whose camera is logged this step.
         fused_bev_xy_m: (f, 2) the ego's fused detections, world x, y.
         fused_scores: (f,) their scores.
-        fused_ego_image_xyxy_px: (f, 4) the fused detections projected into the ego's image.
+        fused_ego_image_xyxy_px: (f, 4) the fused detections projected into the ego's image, one
+            row per fused detection (non-finite where it is not in the image: not logged).
         links: Selected helper -> delivery ratio of its messages this step (0..1).
         messages: The messages sent this step.
         selection: When the ego (re)selected at this step: ``{"solver": str, "objective":
