@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from mavsim.env.env import EGO, CooperativePerceptionEnv, bird_eye_view, vehicle_roles
+from mavsim.env.env import CooperativePerceptionEnv
+from mavsim.env.names import EGO
 from mavsim.env.spaces import MAX_BOXES, pack_boxes
+from mavsim.env.view import bird_eye_view, vehicle_roles
 from mavsim.scene import DEFAULT_SCENE, Scene, load_scene
 
 __all__ = [
