@@ -44,6 +44,7 @@ from mavsim.app.distributed.bench import bench_distributed_command
 from mavsim.app.distributed.cli import agent_command
 from mavsim.app.reproduce import reproduce_command
 from mavsim.app.runner import run_command
+from mavsim.app.sweep.command import sweep_command
 from mavsim.errors import UserError
 from mavsim.scene import (
     DEFAULT_SCENE,
@@ -234,6 +235,7 @@ app.command("agent")(agent_command)
 bench_app.command("distributed")(bench_distributed_command)
 app.command("reproduce")(reproduce_command)
 bench_app.command("selection")(bench_selection_command)
+app.command("sweep")(sweep_command)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -234,13 +234,21 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
 
 
 def run_reproduction(
-    plan: Plan, out: Path, workers: int | None = None, console: Console | None = None
+    plan: Plan,
+    out: Path,
+    workers: int | None = None,
+    console: Console | None = None,
+    engine: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """Run ``plan``, write every output into ``out``; returns the run's metadata."""
+    """Run ``plan`` on ``engine`` (``local`` or ``ray``, ``mavsim.app.engines``), write every
+    output into ``out``; returns the run's metadata."""
     console = console or Console(stderr=True)
     tasks = tasks_for(plan)
     t0 = time.perf_counter()
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
+    if engine == "ray" and workers is None:
+        n_workers = 0  # every CPU of the Ray cluster
     wall_by_kind: dict[str, float] = {}
     with Progress(
         TextColumn("[bold]reproduce[/] {task.description}"),
@@ -258,14 +266,15 @@ def run_reproduction(
             wall_by_kind[key] = wall_by_kind.get(key, 0.0) + r["wall_s"]
             progress.update(bar, advance=1, description=f"{plan.name}: {key}")
 
-        results = _run_tasks(tasks, n_workers, done)
+        results = _run_tasks(tasks, n_workers or None, done, engine=engine, address=address)
     wall = time.perf_counter() - t0
     tables = build_tables(results, plan.sps_tx_power_dbm)
     meta = {
         "plan": plan.name,
         "plan_settings": plan.to_json(),
         "tasks": len(tasks),
-        "workers": n_workers,
+        "workers": n_workers or "ray cluster",
+        "engine": engine,
         "wall_s": wall,
         "task_cpu_s_by_kind": {k: round(v, 1) for k, v in sorted(wall_by_kind.items())},
         "ci_method": CI_METHOD,
@@ -296,7 +305,17 @@ def reproduce_command(
         typer.Option("--seeds", help="Seeds per episode group (default: the plan's)."),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option("--workers", help="Worker processes (default: all cores).")
+        int | None,
+        typer.Option("--workers", help="Worker processes (default: all cores / Ray CPUs)."),
+    ] = None,
+    engine: Annotated[
+        str, typer.Option("--engine", help="Where tasks run: local (process pool) or ray.")
+    ] = "local",
+    address: Annotated[
+        str | None,
+        typer.Option(
+            "--address", help="Ray cluster: auto or HOST:PORT (default: a private loopback one)."
+        ),
     ] = None,
 ) -> None:
     """Reproduce the paper's tables and figures: Monte Carlo over seeds, 95 % t CIs."""
@@ -306,10 +325,14 @@ def reproduce_command(
         raise UserError(f"--workers {workers}: must be between 1 and 512")
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
+    from mavsim.app.engines import check_engine
+
+    check_engine(engine, address)
     console = Console(stderr=True)
-    meta = run_reproduction(build_plan(quick, seeds), out, workers, console)
+    meta = run_reproduction(build_plan(quick, seeds), out, workers, console, engine, address)
     console.print(
-        f"reproduce ({meta['plan']}): {meta['tasks']} tasks on {meta['workers']} workers in "
+        f"reproduce ({meta['plan']}): {meta['tasks']} tasks on {meta['workers']} workers "
+        f"({engine}) in "
         f"{meta['wall_s']:.0f} s -> {out}"
     )
     tables = json.loads((out / "tables.json").read_text())

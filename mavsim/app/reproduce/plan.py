@@ -1,18 +1,16 @@
-"""What one reproduction runs (``--quick`` or full) and how: tasks over a process pool.
+"""What one reproduction runs (``--quick`` or full) and how: tasks on an engine (a local
+process pool or Ray, ``mavsim.app.engines``).
 
 Every task is a plain dict (scene overrides, seeds, sizes) and every result a JSON-able dict,
-so workers (``spawn`` context) never receive or return pickled objects beyond those.
+so workers (``spawn`` processes or Ray actors) never receive or return pickled objects beyond
+those.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any
-
-from mavsim.app.reproduce.tasks import init_worker, run_task
 
 FOG_MOR_M = 80.0
 TABLE1_OVERRIDES: dict[str, Any] = {
@@ -227,38 +225,33 @@ def tasks_for(plan: Plan) -> list[dict[str, Any]]:
     return tasks
 
 
+TASK_FN = "mavsim.app.reproduce.tasks:run_task"
+
+
 def run_tasks(
     tasks: list[dict[str, Any]],
     workers: int | None = None,
     on_done: Callable[[dict[str, Any]], None] | None = None,
+    engine: str = "local",
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run tasks over a ``spawn`` process pool (in this process when ``workers`` is 1).
+    """Run tasks on an engine (``mavsim.app.engines``): a ``spawn`` process pool (in this
+    process when ``workers`` is 1) or Ray.
 
     Args:
         tasks: plain-dict tasks (see ``mavsim.app.reproduce.tasks.run_task``).
-        workers: processes (default ``os.cpu_count()``).
+        workers: processes (default ``os.cpu_count()``, or the Ray cluster's CPUs).
         on_done: called with each finished result, in completion order.
+        engine: ``local`` or ``ray``; ``address`` the Ray cluster (default a private one).
 
     Returns:
         The results in the order of ``tasks``.
     """
-    n = max(1, min(workers or os.cpu_count() or 1, len(tasks) or 1))
-    out: list[dict[str, Any] | None] = [None] * len(tasks)
-    indexed = [{**t, "_index": i} for i, t in enumerate(tasks)]
-    if n == 1:  # in this process (run_task scopes its own warning filters)
-        for t in indexed:
-            r = run_task(t)
-            out[r["task"]["_index"]] = r
-            if on_done is not None:
-                on_done(r)
-    else:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(n, initializer=init_worker) as pool:
-            for r in pool.imap_unordered(run_task, indexed, chunksize=1):
-                out[r["task"]["_index"]] = r
-                if on_done is not None:
-                    on_done(r)
-    return [r for r in out if r is not None]
+    from mavsim.app.engines import run_tasks as run_on_engine
+
+    return run_on_engine(
+        tasks, TASK_FN, engine=engine, workers=workers, on_done=on_done, address=address
+    )
 
 
 def run_plan(
