@@ -25,6 +25,10 @@ LOOPBACK_ENV = {
 }
 _ADDRESS = re.compile(r"^(auto|ray://[A-Za-z0-9.\-]+:\d{1,5}|[A-Za-z0-9.\-]+:\d{1,5})$")
 _ACTOR: Any = None
+_POOL: list[Any] = []
+_POOL_JOB: list[str] = []
+"""Actors kept between calls while this process stays connected to a cluster it joined (their
+processes have loaded their models already); a private instance takes its actors down."""
 
 
 def check_address(address: str) -> None:
@@ -55,14 +59,21 @@ def _actor_class() -> Any:
                 from mavsim.app.engines.worker import init_worker
 
                 init_worker()
+                self.tasks_run = 0
 
             def run(self, fn: str, task: dict[str, Any], catch_errors: bool) -> dict[str, Any]:
                 from mavsim.app.engines.worker import call
 
+                self.tasks_run += 1
                 return call(fn, task, catch_errors)
 
-            def pid(self) -> int:
-                return os.getpid()
+            def where(self) -> dict[str, Any]:
+                """This worker's process, node and how many tasks it ran (for tests, tools)."""
+                return {
+                    "pid": os.getpid(),
+                    "node_id": ray.get_runtime_context().get_node_id(),
+                    "tasks_run": self.tasks_run,
+                }
 
         _ACTOR = TaskWorker
     return _ACTOR
@@ -127,22 +138,42 @@ def run_ray(
     started = _connect(address, workers)
     try:
         n = max(1, min(workers or cluster_cpus(), len(tasks)))
-        return _dispatch(ray, tasks, fn, n, on_done, catch_errors)
+        return _dispatch(ray, tasks, fn, actors(n), on_done, catch_errors)
     finally:
         if started:
+            release()
             ray.shutdown()
+
+
+def actors(n: int) -> list[Any]:
+    """``n`` worker actors, reusing the ones this process started before."""
+    cls = _actor_class()
+    job = _ray().get_runtime_context().get_job_id()
+    if _POOL_JOB != [job]:  # another connection: the old handles are gone with it
+        _POOL.clear()
+        _POOL_JOB[:] = [job]
+    while len(_POOL) < n:
+        _POOL.append(cls.remote())
+    return _POOL[:n]
+
+
+def release() -> None:
+    """Kill the kept actors (their processes end)."""
+    ray = _ray()
+    while _POOL:
+        a = _POOL.pop()
+        if ray.is_initialized():
+            ray.kill(a)
 
 
 def _dispatch(
     ray: Any,
     tasks: list[dict[str, Any]],
     fn: str,
-    n: int,
+    workers: list[Any],
     on_done: Any,
     catch_errors: bool,
 ) -> list[dict[str, Any]]:
-    worker_cls = _actor_class()
-    actors = [worker_cls.remote() for _ in range(n)]
     todo = deque({**t, "_index": i} for i, t in enumerate(tasks))
     out: list[dict[str, Any] | None] = [None] * len(tasks)
     running: dict[Any, tuple[Any, dict[str, Any], float]] = {}
@@ -152,30 +183,25 @@ def _dispatch(
             t = todo.popleft()
             running[actor.run.remote(fn, t, catch_errors)] = (actor, t, time.perf_counter())
 
-    for a in actors:
+    for a in workers:
         submit(a)
-    try:
-        while running:
-            ready, _ = ray.wait(list(running), num_returns=1)
-            ref = ready[0]
-            actor, task, t0 = running.pop(ref)
-            try:
-                r = ray.get(ref)
-            except ray.exceptions.RayActorError as exc:  # the process died: replace it
-                if not catch_errors:
-                    raise
-                r = _dead_actor_result(task, exc, time.perf_counter() - t0)
-                actor = worker_cls.remote()
-                actors.append(actor)
-            except ray.exceptions.RayTaskError as exc:
-                if not catch_errors:
-                    raise exc.as_instanceof_cause() from None
-                r = _dead_actor_result(task, exc, time.perf_counter() - t0)
-            out[task["_index"]] = r
-            if on_done is not None:
-                on_done(r)
-            submit(actor)
-    finally:
-        for a in actors:
-            ray.kill(a)
+    while running:
+        ready, _ = ray.wait(list(running), num_returns=1)
+        ref = ready[0]
+        actor, task, t0 = running.pop(ref)
+        try:
+            r = ray.get(ref)
+        except ray.exceptions.RayActorError as exc:  # the process died: replace it
+            if not catch_errors:
+                raise
+            r = _dead_actor_result(task, exc, time.perf_counter() - t0)
+            _POOL[_POOL.index(actor)] = actor = _actor_class().remote()
+        except ray.exceptions.RayTaskError as exc:
+            if not catch_errors:
+                raise exc.as_instanceof_cause() from None
+            r = _dead_actor_result(task, exc, time.perf_counter() - t0)
+        out[task["_index"]] = r
+        if on_done is not None:
+            on_done(r)
+        submit(actor)
     return [r for r in out if r is not None]

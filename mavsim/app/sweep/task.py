@@ -7,6 +7,7 @@ import warnings
 from typing import Any
 
 _DETECTORS: dict[str, Any] = {}
+_LOADS = [0]
 
 
 def detector(path: str) -> Any:
@@ -15,7 +16,14 @@ def detector(path: str) -> Any:
         from mavsim.app.hosts import load_class
 
         _DETECTORS[path] = load_class(path, "detector")()
+        _LOADS[0] += 1
     return _DETECTORS[path]
+
+
+def loaded_detectors(_task: dict[str, Any]) -> dict[str, Any]:
+    """How many detectors this worker process has built, and which classes (a task for tests
+    and tools: each worker should build each detector class once)."""
+    return {"loads": _LOADS[0], "classes": list(_DETECTORS)}
 
 
 def run_cell(task: dict[str, Any]) -> dict[str, Any]:
