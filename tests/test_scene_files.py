@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+import mavsim.scene
 from mavsim.app import cli
 from mavsim.errors import UserError
 from mavsim.scene import DEFAULT_SCENE, Scene, SceneError, load_scene, parse_scene
@@ -332,7 +333,7 @@ def test_internal_error_is_one_line(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.delenv("MAVSIM_DEBUG", raising=False)
-    monkeypatch.setattr(cli, "load_scene", _boom)
+    monkeypatch.setattr(mavsim.scene, "load_scene", _boom)
     with pytest.raises(SystemExit) as exc:
         cli.main(["scene", "validate", DEFAULT_SCENE])
     assert exc.value.code == 1
@@ -344,7 +345,7 @@ def test_internal_error_is_one_line(
 
 def test_debug_shows_the_traceback(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MAVSIM_DEBUG", "1")
-    monkeypatch.setattr(cli, "load_scene", _boom)
+    monkeypatch.setattr(mavsim.scene, "load_scene", _boom)
     with pytest.raises(RuntimeError, match="boom"):
         cli.main(["scene", "validate", DEFAULT_SCENE])
 
@@ -356,7 +357,7 @@ def test_user_error_is_one_line_exit_2(
         raise UserError("seed must be an integer, got 'x'")
 
     monkeypatch.delenv("MAVSIM_DEBUG", raising=False)
-    monkeypatch.setattr(cli, "load_scene", bad_input)
+    monkeypatch.setattr(mavsim.scene, "load_scene", bad_input)
     with pytest.raises(SystemExit) as exc:
         cli.main(["scene", "show", DEFAULT_SCENE])
     assert exc.value.code == 2

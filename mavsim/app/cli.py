@@ -1,8 +1,8 @@
 """The ``mavsim`` command line: ``mavsim scene validate|show|list|schema`` (more to come).
 
-Errors a user can fix (a bad scene file, a bad value) are one line on stderr with exit code 2;
-anything else is a one-line internal error with exit code 1 (``MAVSIM_DEBUG=1`` shows the
-traceback). Typer's own usage errors keep exit code 2.
+Errors a user can fix (a bad scene file, a bad option or value) are one line on stderr starting
+``mavsim: error:`` with exit code 2; anything else is a one-line ``mavsim: internal error:`` with
+exit code 1 (``MAVSIM_DEBUG=1`` shows the traceback).
 
 Command modules must not import this module: they define their own ``typer.Typer`` or command
 function and are registered below (see "Further commands"), so ``python -m mavsim.app.cli`` and the
@@ -16,16 +16,16 @@ import sys
 import textwrap
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.syntax import Syntax
 from rich.table import Table
 from rich.text import Text
 
 from mavsim import __version__
 from mavsim.app.bench.allocation import bench_allocation_command
+from mavsim.app.bench.cli import bench_cli_command
 from mavsim.app.bench.episode import bench_episode_command
 from mavsim.app.bench.render import bench_app
 from mavsim.app.bench.selection import bench_selection_command
@@ -46,17 +46,14 @@ from mavsim.app.reproduce import reproduce_command
 from mavsim.app.runner import run_command
 from mavsim.app.sweep.command import sweep_command
 from mavsim.errors import UserError
-from mavsim.scene import (
-    DEFAULT_SCENE,
-    SceneError,
-    load_scene,
-    resolve_scene_path,
-    scene_to_yaml,
-)
-from mavsim.scene.fields import FieldRow, schema_sections
-from mavsim.scene.loader import REPO_SCENES_DIR
+from mavsim.scene.files import SceneError, resolve_scene_path, shipped_scenes, shipped_scenes_dir
+from mavsim.scene.names import DEFAULT_SCENE
+
+if TYPE_CHECKING:
+    from mavsim.scene.fields import FieldRow
 
 EXIT_USER_ERROR = 2
+ERROR_PREFIX = "mavsim: error: "
 EXIT_INTERNAL_ERROR = 1
 DEBUG_ENV = "MAVSIM_DEBUG"
 
@@ -101,6 +98,8 @@ def _print_ok(path: str) -> None:
 def _print_yaml(text: str) -> None:
     """YAML to stdout: highlighted on a terminal, byte-exact when piped."""
     if sys.stdout.isatty():
+        from rich.syntax import Syntax
+
         _stdout().print(Syntax(text, "yaml", background_color="default"))
     else:
         sys.stdout.write(text)
@@ -142,13 +141,15 @@ def scene_validate(
     ],
 ) -> None:
     """Validate scene files: ``ok  PATH`` per good file, one error line per bad one."""
+    from mavsim.scene import load_scene
+
     bad = 0
     for name in files:
         try:
             path = resolve_scene_path(name)
             load_scene(path)
         except SceneError as exc:
-            print_error(str(exc))
+            print_error(f"{ERROR_PREFIX}{exc}")
             bad += 1
         else:
             _print_ok(str(path))
@@ -163,6 +164,8 @@ def scene_show(
     ],
 ) -> None:
     """Print the fully resolved scene (every default filled in) as YAML."""
+    from mavsim.scene import load_scene, scene_to_yaml
+
     path = resolve_scene_path(file)
     scene = load_scene(path)
     _print_yaml(f"# {_one_line(str(path))}, fully resolved\n{scene_to_yaml(scene)}")
@@ -170,11 +173,12 @@ def scene_show(
 
 @scene_app.command("list")
 def scene_list() -> None:
-    """List the shipped scenes in scenes/ with their descriptions."""
-    paths = sorted(REPO_SCENES_DIR.glob("*.yaml"))
+    """List the shipped scenes with their descriptions."""
+    paths = shipped_scenes()
+    where = shipped_scenes_dir()
     if not paths:
-        raise SceneError(f"{REPO_SCENES_DIR}: no shipped scenes found")
-    table = Table("name", "description", title=f"Scenes in {REPO_SCENES_DIR}")
+        raise SceneError(f"{where}: no shipped scenes found")
+    table = Table("name", "description", title=f"Scenes in {where}")
     for path in paths:
         name = path.stem + (" (default)" if path.stem == DEFAULT_SCENE else "")
         table.add_row(Text(name, style="bold"), _scene_summary(path))
@@ -183,6 +187,8 @@ def scene_list() -> None:
 
 def _scene_summary(path: Path) -> Text:
     """A scene's description, or its error in red: a broken file must not break the list."""
+    from mavsim.scene import load_scene
+
     try:
         return Text(load_scene(path).description.strip())
     except SceneError as exc:
@@ -192,6 +198,8 @@ def _scene_summary(path: Path) -> Text:
 @scene_app.command("schema")
 def scene_schema() -> None:
     """Print every scene field with its type, allowed range, default and description."""
+    from mavsim.scene.fields import schema_sections
+
     console = _stdout()
     width = max(40, console.width - 4)
     for section, doc, rows in schema_sections():
@@ -236,6 +244,7 @@ bench_app.command("distributed")(bench_distributed_command)
 app.command("reproduce")(reproduce_command)
 bench_app.command("selection")(bench_selection_command)
 app.command("sweep")(sweep_command)
+bench_app.command("cli")(bench_cli_command)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -252,16 +261,93 @@ def _fail(message: str, code: int) -> None:
     sys.exit(code)
 
 
+def _reflow(text: str | None) -> str | None:
+    """Help text with the line breaks of a docstring's paragraphs folded into spaces."""
+    if not text:
+        return text
+    paragraphs = textwrap.dedent(text).replace("``", "'").strip().split("\n\n")
+    return "\n\n".join(" ".join(p.split()) for p in paragraphs)
+
+
+def _type_label(param: Any) -> str:
+    """What the help shows as a parameter's type: nothing for flags and arguments (their name
+    is shown), else the type's name in capitals (INTEGER, FLOAT, TEXT, PATH, [a|b])."""
+    if param.param_type_name == "argument" or getattr(param, "is_flag", False):
+        return ""
+    if param.metavar:
+        return param.metavar
+    desc = param.type_descriptor
+    if desc.is_choice:
+        return "[" + "|".join(map(str, desc.choices or ())) + "]"
+    name = param.bare_type()
+    inner = name[5:-1] if name.startswith("list[") else name
+    return _TYPE_NAMES.get(inner, inner.upper())
+
+
+_TYPE_NAMES = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "Path": "PATH", "bool": ""}
+
+
+def _label(param: Any) -> Any:
+    label = _type_label(param)
+    param.display_type_rich = lambda ctx: label
+    return param
+
+
+def _tidy(command: Any) -> Any:
+    """The help of ``command`` and its subcommands as a reader expects it: paragraphs without
+    the docstrings' line breaks, plain type names (no ``<bool>``-style metavars). Typer builds
+    a click tree (its own vendored click); this edits that tree in place."""
+    command.help = _reflow(command.help)
+    command.short_help = _reflow(command.short_help)
+    for param in command.params:
+        if param.param_type_name == "option":
+            param.help = _reflow(param.help)
+        _label(param)
+    make_help_option = command.get_help_option
+
+    def get_help_option(ctx: Any) -> Any:
+        option = make_help_option(ctx)
+        return option if option is None else _label(option)
+
+    command.get_help_option = get_help_option
+    for sub in (getattr(command, "commands", None) or {}).values():
+        _tidy(sub)
+    return command
+
+
+def click_command() -> Any:
+    """The ``mavsim`` command as click runs it (typer's tree, help tidied)."""
+    return _tidy(typer.main.get_command(app))
+
+
+def _usage_error(exc: Any) -> str:
+    """A usage error (bad option or value) as one line: what was wrong and where to read what
+    is allowed."""
+    ctx = getattr(exc, "ctx", None)
+    where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+    return f"{ERROR_PREFIX}{exc.format_message()}{where}"
+
+
 def main(argv: Sequence[str] | None = None) -> None:
-    """Run the CLI (``argv`` defaults to ``sys.argv[1:]``); always ends in ``SystemExit``."""
+    """Run the CLI (``argv`` defaults to ``sys.argv[1:]``); always ends in ``SystemExit``.
+
+    Every error is one line starting ``mavsim: error: `` (a bad option or value, a bad scene,
+    any ``UserError``) with exit code 2, or ``mavsim: internal error: `` with exit code 1."""
+    args = sys.argv[1:] if argv is None else list(argv)
     try:
-        app(args=None if argv is None else list(argv), prog_name="mavsim")
-    except SceneError as exc:
-        _fail(str(exc), EXIT_USER_ERROR)
+        code = click_command().main(args=args, prog_name="mavsim", standalone_mode=False)
+    except typer.TyperException as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # the help is printed already
+            sys.exit(EXIT_USER_ERROR)
+        if hasattr(exc, "ctx"):  # click's UsageError and its kinds
+            _fail(_usage_error(exc), EXIT_USER_ERROR)
+        _fail(f"{ERROR_PREFIX}{exc.format_message()}", exc.exit_code or EXIT_USER_ERROR)
+    except (typer.Abort, KeyboardInterrupt):
+        _fail(f"{ERROR_PREFIX}interrupted", 130)
     except UserError as exc:
         if _debug():
             raise
-        _fail(f"mavsim: error: {exc}", EXIT_USER_ERROR)
+        _fail(f"{ERROR_PREFIX}{exc}", EXIT_USER_ERROR)
     except Exception as exc:
         if _debug():
             raise
@@ -270,6 +356,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             f"(re-run with {DEBUG_ENV}=1 to see the traceback)",
             EXIT_INTERNAL_ERROR,
         )
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import yaml
-
 from mavsim.errors import UserError
 
 MAX_OVERRIDE_CHARS = 1000
@@ -14,6 +12,8 @@ MAX_OVERRIDE_CHARS = 1000
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``["weather.fog_mor_m=50", "seed=3"]`` -> ``{"weather.fog_mor_m": 50, "seed": 3}``."""
+    import yaml
+
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -13,8 +13,10 @@ from rich.table import Table
 
 from mavsim.app.overrides import parse_overrides
 from mavsim.errors import UserError
-from mavsim.scene import DEFAULT_SCENE, Scene, load_scene
-from mavsim.scene.schema import POLICIES
+from mavsim.scene.names import DEFAULT_SCENE, POLICIES
+
+if TYPE_CHECKING:
+    from mavsim.scene import Scene
 
 RECORDINGS = Path("recordings")
 
@@ -88,7 +90,10 @@ def run_command(
     ] = None,
     no_record: Annotated[bool, typer.Option("--no-record", help="Write no recording.")] = False,
     set_: Annotated[
-        list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")
+        list[str] | None,
+        typer.Option(
+            "--set", metavar="KEY=VALUE", help="Scene override, e.g. weather.fog_mor_m=50."
+        ),
     ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar or table.")] = False,
     distributed: Annotated[
@@ -119,6 +124,8 @@ def run_command(
         overrides["episode.policy"] = policy
     if steps is not None:
         overrides["episode.steps"] = steps
+    from mavsim.scene import load_scene
+
     sc = load_scene(scene, overrides)
     if out is not None and out.suffix != ".rrd":
         raise UserError(f"--out: {str(out)!r} must end in .rrd")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import json
 import re
 import reprlib
 import types
@@ -13,32 +14,10 @@ from typing import Annotated, Any, Union, get_args, get_origin
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from mavsim.errors import UserError
+from mavsim.scene.files import SceneError, resolve_scene_path
 from mavsim.scene.schema import Scene
 
 MAX_SCENE_BYTES = 1 << 20  # 1 MiB: a scene is a page of YAML, never a data dump
-REPO_SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
-DEFAULT_SCENE = "foggy_highway"
-
-
-class SceneError(UserError):
-    """A scene file that cannot be used; the message is one line naming file, field, value."""
-
-
-def resolve_scene_path(name_or_path: str | Path) -> Path:
-    """Map a scene name (``foggy_highway``) or a path to an existing file path."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    for base in (Path.cwd() / "scenes", REPO_SCENES_DIR):
-        for cand in (base / f"{name_or_path}.yaml", base / str(name_or_path)):
-            if cand.is_file():
-                return cand
-    known = sorted(q.stem for q in REPO_SCENES_DIR.glob("*.yaml"))
-    raise SceneError(
-        f"{name_or_path}: no such scene file; give a path to a .yaml file"
-        + (f" or one of: {', '.join(known)}" if known else "")
-    )
 
 
 _REPR = reprlib.Repr()
@@ -135,14 +114,43 @@ def _describe_error(error: Mapping[str, Any]) -> str:
     return f"{_fmt_loc(loc)}: {msg} (got {_fmt_value(value)})"
 
 
-def format_validation_error(source: str, err: ValidationError) -> str:
-    """One line: file, field path, bad value, what is allowed (and how many more errors)."""
+def format_validation_error(
+    source: str, err: ValidationError, overrides: Mapping[str, Any] | None = None
+) -> str:
+    """One line: file (or the ``--set KEY=VALUE`` the bad value came from), field path, bad
+    value, what is allowed (and how many more errors)."""
     # a typo (unknown key) often causes the other errors (a missing field): report it first
     errors = sorted(err.errors(include_url=False), key=lambda e: e["type"] != "extra_forbidden")
-    line = f"{source}: {_describe_error(errors[0])}"
+    line = f"{_blame(source, errors[0], overrides or {})}: {_describe_error(errors[0])}"
     if len(errors) > 1:
         line += f" [and {len(errors) - 1} more error(s)]"
     return line
+
+
+def _override_text(key: str, value: Any) -> str:
+    """``--set key=value`` as the user wrote it (near enough: YAML's spelling of the value)."""
+    if isinstance(value, str):
+        shown = value
+    else:
+        try:
+            shown = json.dumps(value)
+        except (TypeError, ValueError):
+            shown = _fmt_value(value)
+    return f"--set {key}={shown if len(shown) <= 60 else shown[:57] + '...'}"
+
+
+def _blame(source: str, error: Mapping[str, Any], overrides: Mapping[str, Any]) -> str:
+    """Where a bad value came from: the ``--set`` whose path holds the error's field, else the
+    file (naming the overrides inside the section a section-level check rejected)."""
+    loc = [str(x) for x in error["loc"] if not str(x).startswith("function-")]
+    inside = []
+    for key, value in overrides.items():
+        parts = str(key).split(".")
+        if loc[: len(parts)] == parts:
+            return f"{_override_text(str(key), value)} (scene {source})"
+        if parts[: len(loc)] == loc:
+            inside.append(_override_text(str(key), value))
+    return f"{source} with {', '.join(inside)}" if inside else source
 
 
 def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
@@ -178,7 +186,7 @@ def parse_scene(
     try:
         return Scene.model_validate(data)
     except ValidationError as exc:
-        raise SceneError(format_validation_error(source, exc)) from None
+        raise SceneError(format_validation_error(source, exc, overrides)) from None
 
 
 _YAML_MERGE_TAG = "tag:yaml.org,2002:merge"

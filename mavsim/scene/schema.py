@@ -13,6 +13,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from mavsim.scene.names import POLICIES
+
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Fraction = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
@@ -352,19 +354,6 @@ class CooperativePerception(_Section):
         if self.dt_s > self.interval_s:
             raise ValueError(f"dt_s ({self.dt_s}) must be <= interval_s ({self.interval_s})")
         return self
-
-
-POLICIES: tuple[str, ...] = (
-    "proposed",
-    "coverage",
-    "exact",
-    "random",
-    "proximity",
-    "min-velocity",
-    "all",
-    "ego-only",
-)
-"""Helper-selection policies by name (see agents/behaviour/policies.py)."""
 
 
 class Radio(_Section):

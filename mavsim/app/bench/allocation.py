@@ -9,15 +9,18 @@ import json
 import os
 import platform
 import time
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from agents.allocation import AllocationProblem, solve
 from mavsim.errors import UserError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from agents.allocation import AllocationProblem
 
 SWEEP_SOLVERS = ("paper", "uniform", "random")
 GAP_SOLVERS = ("paper", "reference", "uniform", "random")
@@ -32,6 +35,8 @@ def random_problem(
     rng: np.random.Generator, m: int, combination: str, objective: str, w_min: int = 1
 ) -> AllocationProblem:
     """Helpers 10-400 m from the ego, w_T in [M w_min + 1, 60], P_T in [M, 200 M] mW."""
+    from agents.allocation import AllocationProblem
+
     return AllocationProblem.create(
         distances_m=rng.uniform(10.0, 400.0, m),
         P_T_mw=float(rng.uniform(m * 1.0, m * 200.0)),
@@ -46,6 +51,8 @@ def sweep_problem(
     geo: np.random.Generator, m: int, w_t: int, p_t_mw: float, combination: str, objective: str
 ) -> AllocationProblem:
     """A sweep point: ``m`` helpers 10-400 m from the ego, ``w_t`` blocks, ``p_t_mw`` mW."""
+    from agents.allocation import AllocationProblem
+
     return AllocationProblem.create(
         distances_m=geo.uniform(10.0, 400.0, m),
         P_T_mw=p_t_mw,
@@ -60,6 +67,10 @@ def allocation_sweep(
     name: str, values: list[Any], build, reps: int, seed: int, metrics: tuple[str, ...]
 ) -> list[dict[str, Any]]:
     """One sweep over ``values``, solved once per point; one result block per metric."""
+    import numpy as np
+
+    from agents.allocation import solve
+
     outs = [{"x": name, "values": values, "metric": m} for m in metrics]
     for solver in SWEEP_SOLVERS:
         means = {m: [] for m in metrics}
@@ -88,6 +99,10 @@ def run_allocation_benchmark(
     paper_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Sweeps (mean over ``sweep_reps`` helper draws) and gaps to ``global``."""
+    import numpy as np
+
+    from agents.allocation import solve
+
     warm = random_problem(np.random.default_rng(0), 3, combination, objective)
     solve(warm, "paper")  # load the numba kernel before timing
 

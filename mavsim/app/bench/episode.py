@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from mavsim.app.overrides import parse_overrides
-from mavsim.scene import DEFAULT_SCENE, load_scene
+from mavsim.scene.names import DEFAULT_SCENE
 
 FLOOR_AGENT_STEPS_PER_S = 200.0
 FLOOR_RECORD_SHARE = 0.15
@@ -43,6 +43,7 @@ def run_episode_benchmark(
     import torch
 
     from mavsim.app.runner import run_scene
+    from mavsim.scene import load_scene
 
     threads = cores_available()
     torch.set_num_threads(threads)

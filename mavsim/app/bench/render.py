@@ -8,16 +8,11 @@ import platform
 import time
 from typing import Annotated, Any
 
-import cv2
-import numpy as np
 import typer
 from rich.console import Console
 
 from mavsim.app.overrides import parse_overrides
-from mavsim.scene import DEFAULT_SCENE, load_scene
-from mavsim.seeding import rng_for
-from mavsim.sensors import Renderer
-from mavsim.world import World
+from mavsim.scene.names import DEFAULT_SCENE
 
 bench_app = typer.Typer(
     help="Benchmarks: frames/s and friends, one core unless stated.", no_args_is_help=True
@@ -46,6 +41,14 @@ def run_render_benchmark(
         frames_per_s (the median round), frames_per_s_best, frames_per_s_rounds and the
         conditions it was measured under (from the first round).
     """
+    import cv2
+    import numpy as np
+
+    from mavsim.scene import load_scene
+    from mavsim.seeding import rng_for
+    from mavsim.sensors import Renderer
+    from mavsim.world import World
+
     if rounds < 1 or steps < 1:
         raise ValueError(f"steps and rounds must be >= 1, got steps={steps}, rounds={rounds}")
     cv2.setNumThreads(1)
@@ -108,7 +111,10 @@ def bench_render(
         int, typer.Option(min=1, max=1000, help="Rounds over the same frames (the median).")
     ] = 5,
     set_: Annotated[
-        list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")
+        list[str] | None,
+        typer.Option(
+            "--set", metavar="KEY=VALUE", help="Scene override, e.g. weather.fog_mor_m=50."
+        ),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:

@@ -13,13 +13,10 @@ import time
 import warnings
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from agents.selection import solve
-from agents.selection.instances import random_instance
 from mavsim.errors import UserError
 
 SIZES = (10, 20, 50, 100, 200)
@@ -48,6 +45,11 @@ def run_selection_benchmark(
     seed: int = 0,
 ) -> dict[str, Any]:
     """Gaps to ``exact`` and solve times per solver and N (over M and instances)."""
+    import numpy as np
+
+    from agents.selection import solve
+    from agents.selection.instances import random_instance
+
     rng = np.random.default_rng(seed)
     pol = np.random.default_rng(seed + 1)
     rows: dict[tuple[str, int], dict[str, list[float]]] = {}

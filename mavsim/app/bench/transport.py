@@ -15,16 +15,13 @@ import platform
 import socket
 import threading
 import time
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 from rich.console import Console
 
-from transport.bus import Bus, InProcessBus, ZenohBus, ZenohBusConfig
-from transport.codec import decode, encode
-from transport.cv2x import LinkModel
-from transport.messages import CameraState, FrameChunk
+if TYPE_CHECKING:
+    from transport.bus import Bus
 
 SIZES_BYTES = (1024, 65536)
 LINK_FLOOR_PER_S = 1e6
@@ -42,17 +39,20 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
-_CAMERA = CameraState(0.0, 0.0, 1.4, 0.0, 0.0)
-
-
 def _message(size_bytes: int, seq: int) -> bytes:
+    from transport.codec import encode
+    from transport.messages import CameraState, FrameChunk
+
+    camera = CameraState(0.0, 0.0, 1.4, 0.0, 0.0)
     chunk = FrameChunk(
-        "bench", seq, 0, time.perf_counter(), 0, _CAMERA, 0, 1, 0, 1, 1, 1, bytes(size_bytes)
+        "bench", seq, 0, time.perf_counter(), 0, camera, 0, 1, 0, 1, 1, 1, bytes(size_bytes)
     )
     return encode(chunk)
 
 
 def _percentiles_us(samples_s: list[float]) -> dict[str, float]:
+    import numpy as np
+
     arr = np.asarray(samples_s) * 1e6
     return {
         "p50_us": round(float(np.percentile(arr, 50)), 1),
@@ -62,6 +62,9 @@ def _percentiles_us(samples_s: list[float]) -> dict[str, float]:
 
 def bench_inprocess(size_bytes: int, messages: int) -> dict[str, Any]:
     """Through ``InProcessBus``: latency with encode and decode, throughput of the bus alone."""
+    from transport.bus import InProcessBus
+    from transport.codec import decode
+
     latencies: list[float] = []
     with InProcessBus() as bus:
         t_sent = [0.0]
@@ -94,6 +97,8 @@ def bench_inprocess(size_bytes: int, messages: int) -> dict[str, Any]:
 
 def echo_peer(endpoint: str, timeout_s: float) -> None:
     """The second process: echo pings, count floods, report, stop on request."""
+    from transport.bus import ZenohBus, ZenohBusConfig
+
     stop = threading.Event()
     state = {"n": 0, "expect": -1}
     conf = ZenohBusConfig(listen=(), connect=(endpoint,))
@@ -148,6 +153,9 @@ def _zenoh_round(bus: Bus, size_bytes: int, messages: int, pongs: list[Any], tim
 
 def bench_zenoh(sizes: tuple[int, ...], messages: int, timeout_s: float = 20.0) -> list[dict]:
     """Both sizes through zenoh between this process and a spawned peer on loopback."""
+    from transport.bus import ZenohBus, ZenohBusConfig
+    from transport.codec import decode
+
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     ctx = mp.get_context("spawn")
     peer = ctx.Process(target=echo_peer, args=(endpoint, 120.0), daemon=True)
@@ -180,6 +188,10 @@ def bench_zenoh(sizes: tuple[int, ...], messages: int, timeout_s: float = 20.0) 
 
 def bench_link(n_links: int = 1_000_000, repeats: int = 3) -> dict[str, Any]:
     """Vectorised link-model evaluations/s (default parameters, Gonzalez-Martin collision)."""
+    import numpy as np
+
+    from transport.cv2x import LinkModel
+
     model = LinkModel()
     d = np.random.default_rng(0).uniform(0.0, 1000.0, n_links)
     pt = np.full(n_links, 23.0)

@@ -7,20 +7,26 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from agents.allocation import SOLVER_NAMES, AllocationError, AllocationProblem, solve
 from mavsim.app.json_input import read_json_file
 from mavsim.errors import UserError
-from mavsim.seeding import rng_for
+
+if TYPE_CHECKING:
+    from agents.allocation import AllocationProblem
 
 MAX_INSTANCE_BYTES = 16 * 1024 * 1024
+SOLVER_NAMES = ("paper", "reference", "global", "uniform", "random")
+"""``agents.allocation.SOLVER_NAMES`` for the help text without importing the solvers
+(tests/test_cli_startup.py checks the two agree)."""
 
 
 def load_allocation_instance(path: Path) -> AllocationProblem:
     """Read and validate a JSON instance; every problem is a one-line ``UserError``."""
+    from agents.allocation import AllocationError, AllocationProblem
+
     data = read_json_file(path, MAX_INSTANCE_BYTES)
     try:
         return AllocationProblem.from_dict(data)
@@ -41,6 +47,9 @@ def allocate_command(
     json_: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Split resource blocks and transmit power among the helpers; print the allocation."""
+    from agents.allocation import AllocationError, solve
+    from mavsim.seeding import rng_for
+
     problem = load_allocation_instance(instance)
     if solver not in SOLVER_NAMES:
         raise UserError(f"--solver {solver!r}: allowed {', '.join(SOLVER_NAMES)}")

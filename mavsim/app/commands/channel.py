@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated
+import math
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from mavsim.errors import UserError
-from transport.cv2x import Cv2xParams, LinkModel
+
+if TYPE_CHECKING:
+    from transport.cv2x import Cv2xParams
 
 DEFAULT_DISTANCES = "0,50,100,150,200,250,300,350,400,450,500"
 
@@ -21,13 +23,17 @@ def _parse_distances(text: str) -> list[float]:
         values = [float(v) for v in text.replace(" ", "").split(",") if v]
     except ValueError:
         raise UserError(f"--distances: {text!r} is not a comma-separated list of metres") from None
-    if not values or any(not np.isfinite(v) or v < 0 for v in values):
+    if not values or any(not math.isfinite(v) or v < 0 for v in values):
         raise UserError(f"--distances: {text!r} needs finite distances >= 0 m")
     return values
 
 
 def channel_table(params: Cv2xParams, distances_m: list[float], n_transmitters: int) -> dict:
     """The link model evaluated at ``distances_m``, as a JSON-ready dict."""
+    import numpy as np
+
+    from transport.cv2x import LinkModel
+
     errors = LinkModel(params).evaluate(np.asarray(distances_m), n_transmitters=n_transmitters)
     rows = []
     for i, d in enumerate(distances_m):
@@ -77,6 +83,8 @@ def channel_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Print each loss cause's probability and the PDR per distance."""
+    from transport.cv2x import Cv2xParams
+
     try:
         params = Cv2xParams(
             tx_power_dbm=tx_power_dbm,

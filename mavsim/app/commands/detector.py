@@ -6,14 +6,16 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from mavsim.errors import UserError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 # agents (and torch) are imported inside the commands: `mavsim scene ...` stays fast.
 # The default weights path, kept in step with agents.perception.centernet.WEIGHTS_PATH:
@@ -356,6 +358,8 @@ def _one_pass(weights: Path, refiner_weights: Path | None = None, precision: str
 
 
 def _time_detector(det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> dict:
+    import numpy as np
+
     """Median batched frames/s (one descheduled burst does not move it), best batch, and the
     single-image latency percentiles; each frame with its camera's blur, as in an episode."""
     batch = imgs.shape[0]
@@ -395,6 +399,7 @@ def bench_detector_command(
     in fp32 and (where the CPU runs it natively, then the default) bf16; fp32 also in one call
     and without the box refiner, for comparison; and the fast and balanced settings (default
     precision)."""
+    import numpy as np
     import torch
 
     from agents.perception.centernet import bf16_supported

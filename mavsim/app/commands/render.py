@@ -3,20 +3,23 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import cv2
-import numpy as np
 import typer
 
 from mavsim.app.overrides import parse_overrides
 from mavsim.errors import UserError
-from mavsim.scene import DEFAULT_SCENE, load_scene
-from mavsim.seeding import rng_for
-from mavsim.sensors import Frame, Renderer
-from mavsim.world import World
+from mavsim.scene.names import DEFAULT_SCENE
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from mavsim.sensors import Frame
+    from mavsim.world import World
 
 BOX_VISIBLE_MIN = 0.3
+BOX_OK_RGB = (40, 220, 40)
+BOX_HIDDEN_RGB = (230, 40, 40)
 
 # Gallery frames show the renderer, so pedestrians stand close (10-90 m ahead of the ego).
 CLOSE_PEDS: dict[str, Any] = {"pedestrians.count": 14, "pedestrians.interval_m": [10.0, 90.0]}
@@ -59,6 +62,11 @@ def render_agent(
     scene_name: str, overrides: dict[str, Any], agent: str, t_s: float
 ) -> tuple[Frame, World]:
     """Render one agent's camera of a scene at time ``t_s``."""
+    from mavsim.scene import load_scene
+    from mavsim.seeding import rng_for
+    from mavsim.sensors import Renderer
+    from mavsim.world import World
+
     scene = load_scene(scene_name, overrides)
     world = World.from_scene(scene)
     renderer = Renderer(world, rng_for(scene.seed, "render"))
@@ -67,7 +75,11 @@ def render_agent(
 
 def annotate(frame: Frame, scale: int = 1, boxes: bool = False) -> np.ndarray:
     """RGB image upscaled by ``scale`` (nearest), with ground-truth boxes of pedestrians whose
-    visible fraction is >= 0.3 (green) or lower (red) when ``boxes``."""
+    visible fraction is >= 0.3 (green) or lower (red) when ``boxes`` (with a legend strip
+    below the image)."""
+    import cv2
+    import numpy as np
+
     img = frame.image
     if scale > 1:
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
@@ -77,12 +89,56 @@ def annotate(frame: Frame, scale: int = 1, boxes: bool = False) -> np.ndarray:
         for k in range(len(gt)):
             x1, y1, x2, y2 = (round(float(v) * scale) for v in gt.box_xyxy_px[k])
             ok = gt.visible_fraction[k] >= BOX_VISIBLE_MIN
-            cv2.rectangle(img, (x1, y1), (x2, y2), (40, 220, 40) if ok else (230, 40, 40), 1)
+            cv2.rectangle(img, (x1, y1), (x2, y2), BOX_OK_RGB if ok else BOX_HIDDEN_RGB, 1)
+        img = box_legend(img)
     return img
+
+
+def box_legend(rgb: np.ndarray) -> np.ndarray:
+    """The image with a strip below it saying what the green and red boxes mean."""
+    import cv2
+    import numpy as np
+
+    strip = np.zeros((22, rgb.shape[1], 3), np.uint8)
+    pct = round(100 * BOX_VISIBLE_MIN)
+    x = 6
+    for rgb_box, text in (
+        (BOX_OK_RGB, f"pedestrian, visible >= {pct} %"),
+        (BOX_HIDDEN_RGB, f"visible < {pct} % (occluded / out of frame)"),
+    ):
+        cv2.rectangle(strip, (x, 6), (x + 10, 16), rgb_box, 1)
+        cv2.putText(
+            strip,
+            text,
+            (x + 15, 15),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.38,
+            (255, 255, 255),
+            1,
+            cv2.LINE_AA,
+        )
+        x += 20 + cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.38, 1)[0][0]
+    return np.concatenate([rgb, strip], axis=0)
+
+
+def depth_png(frame: Frame, scale: int = 1) -> np.ndarray:
+    """The depth map as a grey RGB image (near white, 1 km and beyond black, log scale),
+    upscaled by ``scale`` (nearest) like the frame."""
+    import cv2
+    import numpy as np
+
+    d = np.log1p(np.minimum(frame.depth_m, 1000.0)) / np.log1p(1000.0)
+    gray = (255 * (1.0 - d)).astype(np.uint8)
+    if scale > 1:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    return np.repeat(gray[..., None], 3, axis=2)
 
 
 def captioned(rgb: np.ndarray, caption: str) -> np.ndarray:
     """The image with a black caption strip on top."""
+    import cv2
+    import numpy as np
+
     strip = np.zeros((24, rgb.shape[1], 3), np.uint8)
     cv2.putText(
         strip, caption, (6, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA
@@ -92,6 +148,8 @@ def captioned(rgb: np.ndarray, caption: str) -> np.ndarray:
 
 def write_png(path: Path, rgb: np.ndarray) -> None:
     """Write an RGB image as PNG, creating parent folders."""
+    import cv2
+
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
         raise UserError(f"{path}: could not write the PNG (check the folder and the extension)")
@@ -105,10 +163,13 @@ def render_command(
     scale: Annotated[int, typer.Option(min=1, max=8, help="Nearest-neighbour upscale.")] = 1,
     boxes: Annotated[bool, typer.Option(help="Draw ground-truth pedestrian boxes.")] = False,
     depth: Annotated[
-        bool, typer.Option(help="Also write the depth map as PNG (log scale).")
+        bool, typer.Option(help="Also write the depth map as PNG (log scale, same --scale).")
     ] = False,
     set_: Annotated[
-        list[str] | None, typer.Option("--set", help="Scene override KEY.PATH=VALUE.")
+        list[str] | None,
+        typer.Option(
+            "--set", metavar="KEY=VALUE", help="Scene override, e.g. weather.fog_mor_m=50."
+        ),
     ] = None,
 ) -> None:
     """Render one agent's camera frame to PNG."""
@@ -120,10 +181,8 @@ def render_command(
         "with visible fraction >= 0.3)"
     )
     if depth:
-        d = np.log1p(np.minimum(frame.depth_m, 1000.0)) / np.log1p(1000.0)
-        gray = (255 * (1.0 - d)).astype(np.uint8)
         dpath = out.with_name(out.stem + "_depth.png")
-        write_png(dpath, np.repeat(gray[..., None], 3, axis=2))
+        write_png(dpath, depth_png(frame, scale))
         typer.echo(f"wrote {dpath}")
 
 
@@ -132,6 +191,8 @@ def gallery_command(
     scale: Annotated[int, typer.Option(min=1, max=4, help="Upscale of the contact sheet.")] = 2,
 ) -> None:
     """Render the documentation gallery: clear, 150 m fog, 50 m fog, strong blur, winding road."""
+    import numpy as np
+
     tiles = []
     for name, (scene, overrides, agent, t_s, caption) in GALLERY.items():
         frame, _ = render_agent(scene, overrides, agent, t_s)

@@ -7,23 +7,38 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from agents.selection import SOLVER_NAMES, SelectionError, SelectionProblem, solve
-from agents.selection.from_world import problem_from_world
 from mavsim.app.json_input import read_json_file
 from mavsim.errors import UserError
-from mavsim.scene import DEFAULT_SCENE, load_scene
-from mavsim.seeding import rng_for
-from mavsim.world import World
+from mavsim.scene.names import DEFAULT_SCENE
+
+if TYPE_CHECKING:
+    from agents.selection import SelectionProblem
+
+SOLVER_NAMES = (
+    "paper",
+    "exact",
+    "enumerate",
+    "greedy",
+    "random",
+    "proximity",
+    "min-velocity",
+    "all",
+    "none",
+)
+"""``agents.selection.SOLVER_NAMES`` for the help text without importing the solvers
+(tests/test_cli_startup.py checks the two agree)."""
 
 MAX_INSTANCE_BYTES = 64 * 1024 * 1024
 
 
 def load_instance(path: Path) -> SelectionProblem:
     """Read and validate a JSON instance; every problem is a ``UserError`` naming the file."""
+    from agents.selection import SelectionError, SelectionProblem
+
     data = read_json_file(path, MAX_INSTANCE_BYTES)
     try:
         return SelectionProblem.from_dict(data)
@@ -34,6 +49,11 @@ def load_instance(path: Path) -> SelectionProblem:
 def _scene_instance(
     scene: str, seed: int | None, objective: str | None, cardinality: str | None
 ) -> tuple[SelectionProblem, int]:
+    from agents.selection import SelectionError
+    from agents.selection.from_world import problem_from_world
+    from mavsim.scene import load_scene
+    from mavsim.world import World
+
     sc = load_scene(scene, {"seed": seed} if seed is not None else None)
     try:
         problem = problem_from_world(
@@ -65,6 +85,9 @@ def select_command(
     json_: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Select helpers for one instance and print the selection, objective and bound."""
+    from agents.selection import SelectionError, solve
+    from mavsim.seeding import rng_for
+
     if (instance is None) == (scene is None):
         if instance is None:
             scene = DEFAULT_SCENE

@@ -11,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from mavsim.scene import DEFAULT_SCENE, load_scene
+from mavsim.scene.names import DEFAULT_SCENE
 
 
 def run_distributed_benchmark(
@@ -30,6 +30,7 @@ def run_distributed_benchmark(
     from mavsim.app.distributed.run import run_distributed
     from mavsim.app.hosts import load_class
     from mavsim.app.runner import run_scene
+    from mavsim.scene import load_scene
 
     scene = load_scene(scene_name, {"episode.steps": steps})
     torch.set_num_threads(cores_available())

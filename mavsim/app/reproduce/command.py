@@ -8,17 +8,16 @@ import os
 import platform
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from mavsim.app.reproduce.aggregate import build_tables
-from mavsim.app.reproduce.plan import Plan, build_plan, tasks_for
-from mavsim.app.reproduce.plan import run_tasks as _run_tasks
-from mavsim.app.reproduce.stats import CI_METHOD, fmt_ci
 from mavsim.errors import UserError
+
+if TYPE_CHECKING:
+    from mavsim.app.reproduce.plan import Plan
 
 DEFAULT_OUT = Path("recordings/reproduce")
 
@@ -112,6 +111,8 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
         meta: the run's metadata (plan, wall_s, workers).
         full: False stops after the episode tables (Table 1, Table 2, objectives).
     """
+    from mavsim.app.reproduce.stats import CI_METHOD, fmt_ci
+
     lines = [
         f"# mavsim reproduce ({meta['plan']})",
         "",
@@ -243,6 +244,11 @@ def run_reproduction(
 ) -> dict[str, Any]:
     """Run ``plan`` on ``engine`` (``local`` or ``ray``, ``mavsim.app.engines``), write every
     output into ``out``; returns the run's metadata."""
+    from mavsim.app.reproduce.aggregate import build_tables
+    from mavsim.app.reproduce.plan import run_tasks as _run_tasks
+    from mavsim.app.reproduce.plan import tasks_for
+    from mavsim.app.reproduce.stats import CI_METHOD
+
     console = console or Console(stderr=True)
     tasks = tasks_for(plan)
     t0 = time.perf_counter()
@@ -319,6 +325,8 @@ def reproduce_command(
     ] = None,
 ) -> None:
     """Reproduce the paper's tables and figures: Monte Carlo over seeds, 95 % t CIs."""
+    from mavsim.app.reproduce.plan import build_plan
+
     if seeds is not None and not 2 <= seeds <= 10_000:
         raise UserError(f"--seeds {seeds}: must be between 2 and 10000 (a CI needs two)")
     if workers is not None and not 1 <= workers <= 512:
