@@ -15,6 +15,8 @@ import pytest
 from mavsim.app.bench.cli import FLOOR_S, HEAVY_MODULES, light_commands, run_cli_benchmark
 
 REPO = Path(__file__).resolve().parents[1]
+ALSO_UNNEEDED = ("numpy", "scipy", "cv2", "pyarrow", "pettingzoo", "gymnasium")
+"""Lighter than HEAVY_MODULES, but these commands need none of them either."""
 
 _PROBE = """
 import json, runpy, sys
@@ -54,7 +56,7 @@ def _imported(args: list[str], tmp_path: Path) -> tuple[int, set[str]]:
 def test_light_command_imports_no_heavy_library(name: str, tmp_path: Path) -> None:
     code, top = _imported(light_commands()[name], tmp_path)
     assert code == 0, name
-    heavy = sorted(top & set(HEAVY_MODULES))
+    heavy = sorted(top & {*HEAVY_MODULES, *ALSO_UNNEEDED})
     assert not heavy, f"{name} imports {heavy}"
     assert "agents" not in top and "transport" not in top, name
 

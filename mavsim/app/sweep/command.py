@@ -7,7 +7,7 @@ import os
 import platform
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -20,7 +20,6 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from mavsim.app.sweep.grid import Cell, Grid, build_cells, parse_axes, parse_policies, parse_seeds
 from mavsim.app.sweep.store import (
     STATUS_ERROR,
     STATUS_OK,
@@ -29,8 +28,10 @@ from mavsim.app.sweep.store import (
     table_rows,
     write_table,
 )
-from mavsim.app.sweep.summary import summarize, summary_markdown
 from mavsim.errors import UserError
+
+if TYPE_CHECKING:
+    from mavsim.app.sweep.grid import Cell, Grid
 
 TASK_FN = "mavsim.app.sweep.task:run_cell"
 DEFAULT_OUT = Path("recordings/sweep")
@@ -61,6 +62,8 @@ def run_sweep(
         The sweep's metadata (also written to ``out/sweep.json``).
     """
     from mavsim.app.engines import check_engine, run_tasks
+    from mavsim.app.sweep.grid import build_cells
+    from mavsim.app.sweep.summary import summarize, summary_markdown
 
     check_engine(engine, address)
     console = console or Console(stderr=True)
@@ -160,6 +163,8 @@ def sweep_command(
 ) -> None:
     """Run a grid of episodes (seeds x policies x --set axes) on a process pool or Ray:
     resumable, one row per episode (Parquet + CSV), a summary with paired CIs per policy."""
+    from mavsim.app.sweep.grid import Grid, parse_axes, parse_policies, parse_seeds
+
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
     grid = Grid(
