@@ -127,7 +127,7 @@ def test_frank_wolfe_gap_on_concave_case() -> None:
 def test_degenerate_inputs() -> None:
     with pytest.raises(AllocationError, match=r"P_T = 0 mW < sum of minimum powers"):
         AllocationProblem.create(distances_m=[50.0, 80.0], P_T_mw=0.0, w_T=10)
-    with pytest.raises(AllocationError, match=r"w_T = 5 < M \* w_min"):
+    with pytest.raises(AllocationError, match=r"w_T = 5 < sum of per-helper minimum blocks 6"):
         AllocationProblem.create(distances_m=[50.0, 80.0, 90.0], P_T_mw=100.0, w_T=5, w_min=2)
     # P_T = 0 with p_min = -inf is impossible: bounds must be finite; tiny p_min works
     p = AllocationProblem.create(distances_m=[50.0], P_T_mw=1e-6, w_T=4, p_min_dbm=-60.0)

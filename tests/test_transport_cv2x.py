@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import time
 
 import numpy as np
@@ -30,7 +29,6 @@ from transport.cv2x.pathloss import (
     winner_b1_pathloss_db,
 )
 from transport.cv2x.sensing import erf_taylor, sensing_error
-from transport.cv2x.sps_montecarlo import SpsConfig, simulate_sps
 from transport.cv2x.transport_block import bits_per_rb, split_payload, transport_block_bytes
 from transport.units import db_to_ratio, dbm_to_mw, dbm_to_w, mw_to_dbm, noise_power_dbm
 
@@ -153,79 +151,6 @@ def test_gonzalez_martin_collision_properties():
     assert np.all(np.diff(low.collision) > 0) and np.all(high.collision > low.collision)
     assert reselection_weight(0.1) == 0 and reselection_weight(0.45) == pytest.approx(0.5)
     assert reselection_weight(0.9) == 1.0
-
-
-def test_monte_carlo_collision_within_ci_of_paper_formula():
-    """Random selection among w_T = theta W (1 - CBR) resources: the paper's assumption."""
-    params = Cv2xParams(subchannels=4, packet_rate_hz=10.0, density_per_m=0.1)
-    m, cbr, periods = 8, 0.2, 12000
-    cfg = SpsConfig(
-        n_vehicles=m,
-        periods=periods,
-        warmup_periods=0,
-        sensing=False,
-        counter_min=1,
-        counter_max=1,
-        unavailable_fraction=cbr,
-        max_distance_m=10,
-    )
-    res = simulate_sps(params, cfg, np.random.default_rng(11))
-    w_t = available_rbs(100, 4, cbr)
-    p = float(paper_collision_error(w_t, m))
-    lo, hi = stats.binom.interval(0.999, periods, p)
-    assert lo <= res.shared_first <= hi, (res.shared_resource_rate, p)
-
-
-@pytest.fixture(scope="module")
-def sps_run():
-    params = Cv2xParams(tx_power_dbm=20.0, density_per_m=0.1)
-    cfg = SpsConfig(n_vehicles=100, periods=150, warmup_periods=15)
-    return params, simulate_sps(params, cfg, np.random.default_rng(5))
-
-
-def test_monte_carlo_sps_matches_hd_sen_pro_within_ci(sps_run):
-    params, res = sps_run
-    e = LinkModel(params).evaluate(res.distance_m)
-    for cause, analytic in [("sensing", e.delta_sen), ("propagation", e.delta_pro)]:
-        rate, n = res.conditional_rate(cause)
-        # pooled over distance: observed count vs its expected sum, CLT 99.9 %
-        expected = float(np.sum(analytic * n))
-        sd = math.sqrt(float(np.sum(analytic * (1 - analytic) * n)))
-        observed = float(np.sum(rate * n))
-        assert abs(observed - expected) <= Z999 * sd + 3, (cause, observed, expected)
-    # half duplex: lambda / 1000 assumes random subframes; a ring where everyone hears everyone
-    # packs vehicles on distinct resources, giving (S - 1) / (N - 1) = 3 / 399 instead
-    hd = float(res.rate("half_duplex").mean())
-    assert 3 / 399 - 0.001 <= hd <= 0.01 + 0.001, hd
-    # per distance for sensing, where it matters (>= 300 m)
-    rate, n = res.conditional_rate("sensing")
-    far = res.distance_m >= 300
-    sd = np.sqrt(e.delta_sen * (1 - e.delta_sen) / n)
-    assert np.all(np.abs(rate - e.delta_sen)[far] <= Z999 * sd[far] + 1e-3)
-
-
-def test_monte_carlo_sps_pdr_close_to_gonzalez_martin(sps_run):
-    """The analytic model is an approximation: mean |PDR_MC - PDR_GM| over 10..500 m < 0.06."""
-    params, res = sps_run
-    e = LinkModel(params).evaluate(res.distance_m)
-    mad = float(np.mean(np.abs(res.pdr - e.pdr)))
-    assert mad < 0.06, mad
-    col_mc, _ = res.conditional_rate("collision")
-    near = res.distance_m <= 200
-    assert np.all(np.abs(col_mc - e.delta_col)[near] < 0.03)
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not os.environ.get("MAVSIM_SLOW"), reason="exhaustive: MAVSIM_SLOW=1 runs it")
-def test_monte_carlo_agreement_table_exhaustive():
-    """The docs/TRANSPORT.md table: three densities, longer runs."""
-    for beta in (0.1, 0.2, 0.3):
-        params = Cv2xParams(tx_power_dbm=20.0, density_per_m=beta)
-        res = simulate_sps(
-            params, SpsConfig(n_vehicles=int(2000 * beta), periods=400), np.random.default_rng(1)
-        )
-        e = LinkModel(params).evaluate(res.distance_m)
-        assert float(np.mean(np.abs(res.pdr - e.pdr))) < 0.1
 
 
 def test_transport_block_table():

@@ -5,7 +5,7 @@ The kernel evaluates delta_SEN and its derivative in closed form from per-helper
 delta_Er equals ``AllocationProblem.delta_er`` (built on ``transport.cv2x``) to 1e-12.
 
 Variables x = (w, P), P in mW. Constraint polytope
-``{w_i >= w_min, sum w = w_T, p_min <= P <= p_max, sum P <= P_T}``. Its linear maximisation
+``{w_i >= w_min_i, sum w = w_T, p_min <= P <= p_max, sum P <= P_T}``. Its linear maximisation
 oracle: w puts every free block on the largest gradient entry; P starts at p_min and fills
 the budget in order of decreasing positive gradient (a continuous knapsack).
 
@@ -110,7 +110,7 @@ def _lmo(gw, gp, wmin, free, pmin, pmax, budget, fix_w, w, sw, sp):
             if gw[i] > gw[best]:
                 best = i
         for i in range(m):
-            sw[i] = wmin
+            sw[i] = wmin[i]
         sw[best] += free
     for i in range(m):
         sp[i] = pmin[i]
@@ -153,7 +153,9 @@ def dinkelbach_frank_wolfe(
 ):
     """Returns (w, P, outer iterations, inner iterations, last FW gap / objective, last F / obj)."""
     m = w0.size
-    free = w_total - m * wmin
+    free = w_total
+    for i in range(m):
+        free -= wmin[i]
     budget = p_total
     for i in range(m):
         budget -= pmin[i]
@@ -256,6 +258,7 @@ def frank_wolfe_concave(c, a, wmin, w_total, pmin, pmax, p_total, x0w, x0p, tol,
     allocation polytope; returns (w, P, iterations, final gap)."""
     m = c.size
     free = w_total - m * wmin
+    wmins = np.full(m, wmin)
     budget = p_total
     for i in range(m):
         budget -= pmin[i]
@@ -270,7 +273,7 @@ def frank_wolfe_concave(c, a, wmin, w_total, pmin, pmax, p_total, x0w, x0p, tol,
         it = j + 1
         for i in range(m):
             gp[i] = a[i] / p[i]
-        _lmo(c, gp, wmin, free, pmin, pmax, budget, False, w, sw, sp)
+        _lmo(c, gp, wmins, free, pmin, pmax, budget, False, w, sw, sp)
         gap = 0.0
         for i in range(m):
             gap += c[i] * (sw[i] - w[i]) + gp[i] * (sp[i] - p[i])

@@ -134,6 +134,7 @@ class AllocationProblem:
         channel: the C-V2X model.
         objective: "sum" (the paper) or "ee" (sum zeta / sum E).
         T_s: transmission interval in the energy E = P T / (1 - delta_Er).
+        w_floor: per-helper minimum blocks (M,), at least ``w_min`` (payload floors).
     """
 
     distances_m: NDArray[np.float64]
@@ -147,6 +148,7 @@ class AllocationProblem:
     channel: ChannelSpec
     objective: str
     T_s: float
+    w_floor: NDArray[np.int64]
     pathloss_db: NDArray[np.float64] = field(repr=False)
     delta_col: float = field(repr=False)
 
@@ -162,6 +164,7 @@ class AllocationProblem:
         "channel",
         "objective",
         "T_s",
+        "w_floor",
     )
 
     @classmethod
@@ -178,6 +181,7 @@ class AllocationProblem:
         objective: str = "sum",
         shadowing_db: Any = None,
         T_s: Any = 0.1,
+        w_floor: Any = None,
     ) -> AllocationProblem:
         d = _vector("distances_m", distances_m, None)
         m = d.size
@@ -206,9 +210,16 @@ class AllocationProblem:
             ch = ChannelSpec()
         else:
             ch = ChannelSpec.from_dict(channel)
-        if wt < m * wmin:
+        floor = np.full(m, wmin, dtype=np.int64)
+        if w_floor is not None:
+            fv = _vector("w_floor", w_floor, m)
+            if np.any(fv != np.round(fv)) or np.any(fv < 0) or np.any(fv > MAX_RBS):
+                raise AllocationError(f"w_floor: integers in [0, {MAX_RBS}] per helper")
+            floor = np.maximum(floor, fv.astype(np.int64))
+        if wt < int(floor.sum()):
             raise AllocationError(
-                f"infeasible: w_T = {wt} < M * w_min = {m} * {wmin} = {m * wmin} resource blocks"
+                f"infeasible: w_T = {wt} < sum of per-helper minimum blocks {int(floor.sum())} "
+                f"(M = {m}, w_min = {wmin})"
             )
         if wt < 1:
             raise AllocationError("infeasible: w_T = 0, no resource blocks to allocate")
@@ -220,7 +231,7 @@ class AllocationProblem:
             )
         pl = ch.pathloss_db(d)
         dcol = float(paper_collision_error(ch.selection_window_rbs, m))
-        return cls(d, sh, pt, wt, pmin, pmax, wmin, rch, ch, objective, ts, pl, dcol)
+        return cls(d, sh, pt, wt, pmin, pmax, wmin, rch, ch, objective, ts, floor, pl, dcol)
 
     @classmethod
     def from_dict(cls, d: Any) -> AllocationProblem:
@@ -248,6 +259,7 @@ class AllocationProblem:
             "channel": self.channel.to_dict(),
             "objective": self.objective,
             "T_s": self.T_s,
+            "w_floor": self.w_floor.tolist(),
         }
 
     def with_(self, **changes: Any) -> AllocationProblem:
@@ -271,7 +283,7 @@ class AllocationProblem:
     @property
     def free_rbs(self) -> int:
         """Blocks left after every helper's minimum."""
-        return self.w_T - self.m * self.w_min
+        return self.w_T - int(self.w_floor.sum())
 
     # --- direct evaluation (transport functions only) ---
 
@@ -322,8 +334,8 @@ class AllocationProblem:
             return "rbs not integer"
         if int(np.sum(w)) != self.w_T:
             return f"sum rbs {int(np.sum(w))} != w_T {self.w_T}"
-        if np.any(w < self.w_min):
-            return "rbs below w_min"
+        if np.any(w < self.w_floor):
+            return "rbs below the per-helper minimum (w_min, w_floor)"
         if not np.all(np.isfinite(p)):
             return "power not finite"
         if np.any(p < self.p_min_mw) or np.any(p > self.p_max_mw):

@@ -13,7 +13,7 @@ from agents.allocation import solvers
 from agents.allocation.problem import AllocationError, AllocationProblem
 from transport.units import mw_to_dbm
 
-SOLVER_NAMES: tuple[str, ...] = ("paper", "reference", "global", "uniform", "random")
+SOLVER_NAMES: tuple[str, ...] = ("paper", "exact", "reference", "global", "uniform", "random")
 
 
 @dataclass(frozen=True)
@@ -29,10 +29,12 @@ class AllocationResult:
             delta_Er is 1).
         delta_er: per-helper total error.
         status: ``converged`` / ``max_iter`` (paper), ``local_optimum`` (reference),
-            ``optimal_grid`` (global), ``baseline`` (uniform, random).
+            ``optimal_grid`` (global), ``optimal`` / ``bounded`` (exact: its certified bound
+            within 1e-9 of the value, or not), ``baseline`` (uniform, random).
         iterations: Dinkelbach iterations (paper), SLSQP iterations (reference), DP solves
             (global), 0 (baselines).
         time_s, solver, objective_name, info (``unreachable``: helpers with delta_Er > 0.999).
+        bound: a certified upper bound on the objective (``exact``), else None.
     """
 
     power_mw: np.ndarray
@@ -48,6 +50,7 @@ class AllocationResult:
     solver: str
     objective_name: str
     info: dict[str, Any] = field(default_factory=dict)
+    bound: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The CLI's JSON (non-finite numbers become null)."""
@@ -68,6 +71,7 @@ class AllocationResult:
             "iterations": self.iterations,
             "objective_name": self.objective_name,
             "delta_er": [num(x) for x in self.delta_er],
+            "bound": None if self.bound is None else num(self.bound),
         }
 
 
@@ -86,7 +90,7 @@ def solve(
         rng: the caller's seeded generator (``random``; ``reference``'s extra starts).
         options: solver options (``paper``: tol, eps, max_inner, max_outer, j0 (FW step
             2/(j + j0 + 2), 0 = Algorithm 1), starts ("uniform" = Algorithm 1, "bounds",
-            "grid"); ``reference``: starts (int); ``global``: grid_points).
+            "grid"); ``reference``: starts (int); ``global``: grid_points; ``exact``: grid, tol).
 
     Raises:
         AllocationError: unknown solver, or ``random`` without a generator.
@@ -104,11 +108,13 @@ def solve(
         w, pw, status, iters, info = solvers.solve_reference(problem, rng, **options)
     elif solver == "global":
         w, pw, status, iters, info = solvers.solve_global(problem, **options)
+    elif solver == "exact":
+        w, pw, status, iters, info = solvers.solve_exact(problem, **options)
     elif solver == "uniform":
         w, pw, status, iters, info = solvers.solve_uniform(problem)
     else:
         w, pw, status, iters, info = solvers.solve_random(problem, rng)
-    rbs = solvers.largest_remainder(w, problem.w_min, problem.w_T)
+    rbs = solvers.largest_remainder(w, problem.w_floor, problem.w_T)
     # a helper without blocks sends nothing: its power goes to the bound (objective unchanged)
     power = solvers.feasible_power(problem, np.where(rbs == 0, problem.p_min_mw, pw))
     elapsed = time.perf_counter() - t0
@@ -133,4 +139,5 @@ def solve(
         solver,
         problem.objective,
         info,
+        info.get("bound"),
     )

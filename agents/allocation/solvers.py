@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
+from agents.allocation.exact import exact_allocation
 from agents.allocation.kernel import dinkelbach_frank_wolfe
 from agents.allocation.problem import MIN_Q, AllocationProblem
 
@@ -23,15 +24,21 @@ PAPER_EPS = 1e-9  # Dinkelbach F(eta) / objective
 PAPER_MAX_INNER = 500
 PAPER_MAX_OUTER = 20
 GLOBAL_GRID = 200
+EXACT_GRID = 256
+EXACT_TOL = 1e-9
+EXACT_MAX_NODES = 4000
 
 
 # --- rounding and feasibility ---
 
 
-def largest_remainder(w: NDArray[np.float64], w_min: int, w_total: int) -> NDArray[np.int64]:
-    """Integers >= w_min summing to w_total, nearest to w by the largest-remainder rule."""
-    w = np.maximum(np.asarray(w, dtype=np.float64), float(w_min))
-    base = np.maximum(np.floor(w + 1e-9), w_min).astype(np.int64)
+def largest_remainder(w: NDArray[np.float64], w_min: Any, w_total: int) -> NDArray[np.int64]:
+    """Integers >= w_min (a number or one per helper) summing to w_total, nearest to w by the
+    largest-remainder rule."""
+    w = np.asarray(w, dtype=np.float64)
+    wm = np.broadcast_to(np.asarray(w_min, dtype=np.int64), w.shape)
+    w = np.maximum(w, wm.astype(np.float64))
+    base = np.maximum(np.floor(w + 1e-9), wm).astype(np.int64)
     rest = w_total - int(base.sum())
     frac = w - base
     if rest > 0:
@@ -46,7 +53,7 @@ def largest_remainder(w: NDArray[np.float64], w_min: int, w_total: int) -> NDArr
         k = 0
         while rest < 0:
             i = order[k % w.size]
-            if base[i] > w_min:
+            if base[i] > wm[i]:
                 base[i] -= 1
                 rest += 1
             k += 1
@@ -86,7 +93,7 @@ def _kernel_args(p: AllocationProblem) -> tuple[Any, ...]:
         float(p.delta_col),
         0 if c.combination == "paper" else 1,
         float(p.R_ch),
-        float(p.w_min),
+        p.w_floor.astype(np.float64),
         float(p.w_T),
         p.p_min_mw,
         p.p_max_mw,
@@ -96,7 +103,7 @@ def _kernel_args(p: AllocationProblem) -> tuple[Any, ...]:
 
 
 def uniform_start(p: AllocationProblem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    w = np.full(p.m, p.w_T / p.m)
+    w = p.w_floor + p.free_rbs / p.m
     share = p.P_T_mw / p.m
     return w, feasible_power(p, np.full(p.m, share))
 
@@ -156,7 +163,7 @@ def solve_paper(p: AllocationProblem, starts: str = "uniform", **kw: Any) -> Raw
             best = (val, w_, pw_)
     assert best is not None
     _, w, pw = best
-    wi = largest_remainder(w, p.w_min, p.w_T).astype(np.float64)
+    wi = largest_remainder(w, p.w_floor, p.w_T).astype(np.float64)
     w2, pw2, outer2, inner2, gap2, f2 = run_paper(p, wi, feasible_power(p, pw), True, **kw)
     converged = gap2 <= kw.get("tol", PAPER_TOL) or f2 < kw.get("eps", PAPER_EPS)
     info = {
@@ -193,7 +200,7 @@ def solve_reference(
     m, pmin, pmax, wt = p.m, p.p_min_mw, p.p_max_mw, float(p.w_T)
     w_u, p_u = uniform_start(p)
     f0 = max(p.evaluate(w_u, p_u).objective, 1e-300)
-    lo_w = p.w_min / wt
+    lo_w = p.w_floor / wt
     iters = 0
 
     def local(w_fixed: NDArray[np.float64] | None, z0: NDArray[np.float64]):
@@ -209,7 +216,7 @@ def solve_reference(
         bounds = [(pmin[i] / pmax[i], 1.0) for i in range(m)]
         if w_fixed is None:
             cons.append({"type": "eq", "fun": lambda z: np.sum(z[:m]) - 1.0})
-            bounds = [(lo_w, 1.0)] * m + bounds
+            bounds = [(float(lo_w[i]), 1.0) for i in range(m)] + bounds
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = minimize(
@@ -228,15 +235,15 @@ def solve_reference(
         if s == 0:
             w0, p0 = w_u, p_u
         else:
-            w0 = p.w_min + p.free_rbs * rng.dirichlet(np.ones(m))
+            w0 = p.w_floor + p.free_rbs * rng.dirichlet(np.ones(m))
             p0 = feasible_power(p, rng.uniform(pmin, pmax))
         z = local(None, np.concatenate([w0 / wt, p0 / pmax]))
         w, pw = z[:m] * wt, feasible_power(p, z[m:] * pmax)
-        wi = largest_remainder(w, p.w_min, p.w_T).astype(np.float64)
+        wi = largest_remainder(w, p.w_floor, p.w_T).astype(np.float64)
         # the LP in w at this P: every free block to the best helper (if that is better)
         q = 1.0 - p.delta_er(pw)
         per_block = q**2 / pw if p.objective == "sum" else q
-        vertex = np.full(m, float(p.w_min))
+        vertex = p.w_floor.astype(np.float64)
         vertex[int(np.argmax(per_block))] += p.free_rbs
         if p.evaluate(vertex, pw).objective > p.evaluate(wi, pw).objective:
             wi = vertex
@@ -304,7 +311,7 @@ def solve_global(p: AllocationProblem, grid_points: int = GLOBAL_GRID, **_: Any)
     best: tuple[float, NDArray[np.float64], NDArray[np.float64]] | None = None
     nodes = 0
     for j in vertices:
-        w = np.full(p.m, float(p.w_min))
+        w = p.w_floor.astype(np.float64)
         if j is not None:
             w[j] += p.free_rbs
         if p.objective == "sum":
@@ -368,6 +375,51 @@ def _polish(p: AllocationProblem, w: NDArray[np.float64], pw: NDArray[np.float64
     return feasible_power(p, res.x * pmax)
 
 
+# --- exact: vertex enumeration, envelope Lagrangian on the budget, certified bound ---
+
+
+def solve_exact(
+    p: AllocationProblem,
+    grid: int = EXACT_GRID,
+    tol: float = EXACT_TOL,
+    max_nodes: int = EXACT_MAX_NODES,
+    polish: bool = True,
+    **_: Any,
+) -> Raw:
+    """The global optimum on a log power grid with a certified upper bound (``exact.py``)."""
+    c = p.channel
+    w, pw, grid_val, bound, val, visited, solves = exact_allocation(
+        -p.pathloss_db - p.shadowing_db - c.P_SEN_dbm,
+        float(c.sigma_db),
+        0 if c.erf == "exact" else 1,
+        int(c.taylor_terms),
+        float(p.delta_col),
+        0 if c.combination == "paper" else 1,
+        float(p.R_ch),
+        p.w_floor.astype(np.float64),
+        float(p.w_T),
+        p.p_min_mw,
+        p.p_max_mw,
+        float(p.P_T_mw),
+        0 if p.objective == "sum" else 1,
+        int(grid),
+        float(tol),
+        int(max_nodes),
+        bool(polish),
+    )
+    gap = (bound - grid_val) / max(abs(grid_val), 1e-300)
+    info = {
+        "bound": float(max(bound, val)),
+        "grid_optimum": float(grid_val),
+        "polish_gain": float((val - grid_val) / max(abs(grid_val), 1e-300)),
+        "relative_gap": float(gap),
+        "grid_points": int(grid),
+        "vertices_solved": int(visited),
+        "nodes": int(solves),
+    }
+    return w, pw, "optimal" if gap <= tol else "bounded", int(solves), info
+
+
 # --- baselines ---
 
 
@@ -382,6 +434,6 @@ def solve_random(p: AllocationProblem, rng: np.random.Generator | None, **_: Any
     if rng is None:
         raise ValueError("solver 'random' needs the caller's np.random.Generator (rng=...)")
     extra = rng.multinomial(p.free_rbs, np.full(p.m, 1.0 / p.m))
-    w = (p.w_min + extra).astype(np.float64)
+    w = (p.w_floor + extra).astype(np.float64)
     _, pw = uniform_start(p)
     return w, pw, "baseline", 0, {}

@@ -1,31 +1,45 @@
-"""Monte-Carlo, subframe-level semi-persistent scheduling (SPS) on a ring road.
+"""Monte-Carlo C-V2X mode 4 sensing-based semi-persistent scheduling (SPS), subframe by subframe.
 
-Used to validate the analytic collision and PDR curves. Vehicles sit equally spaced on a ring
-(no edge effects), each reserves one of ``N = subchannels * rri_subframes`` resources per
-period and transmits on it every period. Per period and directed pair: half-duplex if the
-receiver transmits in the same subframe; sensing error if the shadowed received power is below
-P_SEN; propagation error if a uniform draw falls under BLER(SNR); collision if it falls under
-BLER(SINR) but not BLER(SNR) (``collision_rule="sinr"``), or if anyone else used the same
-resource (``"resource"``, the paper's assumption). On reselection (counter 5..15 expired and
-not kept), a vehicle excludes resources whose reservation it sensed above the threshold
-(raised 3 dB at a time until 20 % are left), ranks the rest by RSSI, keeps the 20 % lowest and
-picks one uniformly. It cannot sense in the subframe where it transmits itself.
+Vehicles sit on a ring road (no edge effects), equally spaced or at uniform random positions.
+Each generates ``packet_rate_hz`` packets/s at its own phase and sends each on its reserved
+resource (one subframe offset of the 100 ms reservation interval and one of ``subchannels``
+subchannels). The reselection counter (``counter_min..counter_max``) counts packets down; at 0
+the vehicle keeps its resource with ``keep_probability`` or reselects among the resources of
+the next 100 ms (3GPP TS 36.213 14.1.1.6):
+
+- it excludes every subframe it did not monitor during the last 1000 ms (it was transmitting);
+- it excludes the resources whose reservation it decoded (SCI received above P_SEN in the last
+  100 ms, projected one period ahead) with an RSRP above the threshold (-110 dBm), raising the
+  threshold 3 dB until at least 20 % of the resources remain;
+- it ranks the rest by S-RSSI averaged over the last 1000 ms, keeps the lowest 20 % of all
+  resources and picks one uniformly.
+
+Every transmission reaches every other vehicle with i.i.d. log-normal shadowing. Fates per
+receiver, in order: half duplex (the receiver transmits in that subframe), sensing (received
+power below P_SEN), propagation (a uniform below BLER(SNR)), collision (the same uniform below
+BLER(SINR), every co-channel transmission of the subframe counting as interference;
+``collision_rule="resource"`` counts any co-channel transmission instead, the paper's
+assumption). The subframe loop is the numba kernel ``transport/cv2x/sps_kernel.py``; every
+random number comes from the caller's generator.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from transport.cv2x.bler import bler
+from transport.cv2x.bler import BLER_CURVES
 from transport.cv2x.params import Cv2xParams
 from transport.cv2x.pathloss import winner_b1_pathloss_db
-from transport.units import dbm_to_mw, mw_to_dbm, noise_power_dbm
+from transport.cv2x.sps_kernel import run_period
+from transport.units import noise_power_dbm
 
 CAUSE_COLUMNS: tuple[str, ...] = ("half_duplex", "sensing", "propagation", "collision")
+SENSING_WINDOW_MS = 1000.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,19 +48,24 @@ class SpsConfig:
 
     Attributes:
         n_vehicles: vehicles on the ring (ring length ``n_vehicles / params.density_per_m``).
-        periods: simulated reservation periods (RRI = 1000 / packet_rate_hz subframes).
-        warmup_periods: periods run before counting.
+        periods: simulated 100 ms periods that are tallied.
+        warmup_periods: periods run before tallying (at least the 10 of the sensing window).
         max_distance_m: largest Tx-Rx distance tallied.
         keep_probability: probability of keeping the resource when the counter expires.
         counter_min, counter_max: reselection counter range (5..15).
-        sensing: False selects uniformly among all available resources (no exclusion).
-        unavailable_fraction: resources occupied by traffic outside the simulation (CBR).
-        collision_rule: "sinr" (BLER with interference) or "resource" (any co-resource use).
-        candidate_fraction: share of resources kept as candidates (0.2).
-        threshold_step_db: threshold increase when too few resources are left (3 dB).
+        sensing: False selects uniformly among all usable resources (no exclusion, no RSSI).
+        unavailable_fraction: resources occupied by traffic outside the simulation.
+        collision_rule: "sinr" (BLER with interference) or "resource" (any co-channel use).
+        candidate_fraction: share of all resources kept as candidates (0.2).
+        threshold_step_db: RSRP threshold increase when too few resources are left (3 dB).
+        rsrp_threshold_dbm: initial RSRP exclusion threshold (-110 dBm); an SCI is decoded only
+            above P_SEN, so any threshold below P_SEN excludes every decoded reservation.
+        placement: "equal" (spacing 1 / density) or "random" (uniform positions on the ring).
+        bin_m: width of the distance bins of the tally, centred on multiples of it (default:
+            the equal spacing 1 / density).
     """
 
-    n_vehicles: int = 100
+    n_vehicles: int = 200
     periods: int = 200
     warmup_periods: int = 20
     max_distance_m: float = 500.0
@@ -58,21 +77,41 @@ class SpsConfig:
     collision_rule: Literal["sinr", "resource"] = "sinr"
     candidate_fraction: float = 0.2
     threshold_step_db: float = 3.0
+    rsrp_threshold_dbm: float = -110.0
+    placement: Literal["equal", "random"] = "random"
+    bin_m: float | None = None
+    sci_periods: int = 1
+
+    def __post_init__(self) -> None:
+        if self.n_vehicles < 2 or self.periods < 1 or self.warmup_periods < 0:
+            raise ValueError("n_vehicles >= 2, periods >= 1 and warmup_periods >= 0 are needed")
+        if not 1 <= self.counter_min <= self.counter_max:
+            raise ValueError("counter range must satisfy 1 <= counter_min <= counter_max")
+        if not 0.0 <= self.keep_probability <= 1.0 or not 0.0 <= self.unavailable_fraction < 1:
+            raise ValueError("keep_probability in [0, 1], unavailable_fraction in [0, 1)")
+        if self.collision_rule not in ("sinr", "resource"):
+            raise ValueError(f"collision_rule must be sinr or resource: {self.collision_rule!r}")
+        if self.placement not in ("equal", "random"):
+            raise ValueError(f"placement must be equal or random, not {self.placement!r}")
+        if not 0.0 < self.candidate_fraction <= 1.0:
+            raise ValueError("candidate_fraction must be in (0, 1]")
 
 
 @dataclass(frozen=True, slots=True)
 class SpsResult:
-    """Tallies per Tx-Rx distance: packets sent and packets lost to each cause."""
+    """Tallies per Tx-Rx distance bin: packets sent and packets lost to each cause."""
 
     distance_m: NDArray[np.float64]
     sent: NDArray[np.int64]
     lost: NDArray[np.int64]  # shape (distances, 4), columns CAUSE_COLUMNS
-    shared_first: int  # periods in which vehicle 0's resource was also used by another vehicle
+    shared_first: int  # vehicle 0's transmissions whose resource another vehicle also used
+    first_transmissions: int  # vehicle 0's transmissions tallied
+    cbr: float  # vehicle 0's channel busy ratio (S-RSSI > -94 dBm), averaged
     periods: int
 
     def rate(self, cause: str) -> NDArray[np.float64]:
         """Unconditional loss rate of one cause per distance."""
-        return self.lost[:, CAUSE_COLUMNS.index(cause)] / self.sent
+        return self.lost[:, CAUSE_COLUMNS.index(cause)] / np.maximum(self.sent, 1)
 
     def conditional_rate(self, cause: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
         """Loss rate of ``cause`` among packets not lost to earlier causes, and that count."""
@@ -83,148 +122,154 @@ class SpsResult:
     @property
     def shared_resource_rate(self) -> float:
         """How often vehicle 0 shared its resource: the event of the paper's delta_COL."""
-        return self.shared_first / self.periods
+        return self.shared_first / max(self.first_transmissions, 1)
 
     @property
     def pdr(self) -> NDArray[np.float64]:
         """Delivered / sent per distance."""
-        return 1.0 - self.lost.sum(axis=1) / self.sent
+        return 1.0 - self.lost.sum(axis=1) / np.maximum(self.sent, 1)
+
+    def at(self, distance_m: float) -> int:
+        """Index of the bin nearest ``distance_m``."""
+        return int(np.argmin(np.abs(self.distance_m - distance_m)))
+
+    def merged(self, other: SpsResult) -> SpsResult:
+        """The tallies of two runs with the same bins added (independent seeds)."""
+        if not np.array_equal(self.distance_m, other.distance_m):
+            raise ValueError("cannot merge runs with different distance bins")
+        n0, n1 = self.first_transmissions, other.first_transmissions
+        cbr = (self.cbr * n0 + other.cbr * n1) / max(n0 + n1, 1)
+        return replace(
+            self,
+            sent=self.sent + other.sent,
+            lost=self.lost + other.lost,
+            shared_first=self.shared_first + other.shared_first,
+            first_transmissions=n0 + n1,
+            cbr=cbr,
+            periods=self.periods + other.periods,
+        )
+
+
+def _geometry(
+    params: Cv2xParams, config: SpsConfig, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """Mean received power per directed pair, tally bin per pair (-1: none), bin centres."""
+    n = config.n_vehicles
+    spacing_m = 1.0 / params.density_per_m
+    ring_m = n * spacing_m
+    if config.placement == "equal":
+        x = np.arange(n) * spacing_m
+    else:
+        x = np.sort(rng.uniform(0.0, ring_m, n))
+    gap = np.abs(x[:, None] - x[None, :])
+    dist = np.minimum(gap, ring_m - gap)
+    mean_rx = params.tx_power_dbm - winner_b1_pathloss_db(
+        dist, params.carrier_hz, params.tx_height_m, params.rx_height_m
+    )
+    bin_m = config.bin_m or spacing_m
+    n_bins = math.floor(config.max_distance_m / bin_m + 1e-9)
+    b = np.rint(dist / bin_m).astype(np.int64) - 1  # bin k - 1: distances k bin_m +- bin_m / 2
+    centres = np.arange(1, n_bins + 1) * bin_m
+    b[(b < 0) | (b >= n_bins)] = -1
+    np.fill_diagonal(b, -1)
+    return mean_rx, b, centres
 
 
 def simulate_sps(params: Cv2xParams, config: SpsConfig, rng: np.random.Generator) -> SpsResult:
     """Run the Monte-Carlo SPS simulation and tally losses per distance."""
     p, c = params, config
     n = c.n_vehicles
-    spacing_m = 1.0 / p.density_per_m
     rri = round(1000.0 / p.packet_rate_hz)
-    n_res = p.subchannels * rri
+    window = max(1, round(SENSING_WINDOW_MS / rri))
+    n_sub = p.subchannels
+    n_res = rri * n_sub
     n_cand = max(1, round(c.candidate_fraction * n_res))
     noise_dbm = noise_power_dbm(p.bandwidth_hz * p.packet_rbs / p.total_rbs, p.noise_figure_db)
-    noise_mw = float(dbm_to_mw(noise_dbm))
+    bx, by = (np.asarray(v, dtype=np.float64) for v in BLER_CURVES[p.bler_coding])
 
-    idx = np.arange(n)
-    hops = np.abs(idx[:, None] - idx[None, :])
-    hops = np.minimum(hops, n - hops)
-    dist = hops * spacing_m
-    mean_rx = p.tx_power_dbm - winner_b1_pathloss_db(
-        dist, p.carrier_hz, p.tx_height_m, p.rx_height_m
-    )
-    max_hops = int(np.floor(c.max_distance_m / spacing_m + 1e-9))
-    tally = (hops >= 1) & (hops <= max_hops)
-    tx_i, rx_i = np.nonzero(tally)
-    pair_hop = hops[tx_i, rx_i] - 1
-    sent = np.zeros(max_hops, dtype=np.int64)
-    lost = np.zeros((max_hops, 4), dtype=np.int64)
-
+    mean_rx, tally_bin, centres = _geometry(p, c, rng)
     usable = np.ones(n_res, dtype=bool)
     if c.unavailable_fraction > 0:
         usable[rng.choice(n_res, round(c.unavailable_fraction * n_res), replace=False)] = False
-    usable_idx = np.flatnonzero(usable)
-    res = rng.choice(usable_idx, n)
-    counter = rng.integers(c.counter_min, c.counter_max + 1, n)
-    shared_first = 0
+    res = rng.choice(np.flatnonzero(usable), n).astype(np.int64)
+    gen_offset = rng.integers(0, rri, n).astype(np.int64)
+    counter = rng.integers(c.counter_min, c.counter_max + 1, n).astype(np.int64)
+    delay = (res // n_sub - gen_offset) % rri
+    next_tx = gen_offset + np.where(delay > 0, delay, rri) - rri  # first packets at t < rri
+    next_tx[next_tx < 0] += rri
+    tx_in_period = np.zeros(n, dtype=np.int64)
+    hist = np.zeros((n, rri, n_sub, window))
+    monitored = np.ones((n, rri, window), dtype=bool)
+    sci_rsrp = np.full((n, rri, n_sub), -np.inf)
+    sci_time = np.full((n, rri, n_sub), -(10**9), dtype=np.int64)
+    sent = np.zeros(centres.size, dtype=np.int64)
+    lost = np.zeros((centres.size, 4), dtype=np.int64)
+    warm_stats = np.zeros(3)
+    stats = np.zeros(3)
 
-    for period in range(c.warmup_periods + c.periods):
-        rx_dbm = mean_rx - rng.normal(0.0, p.shadowing_sigma_db, (n, n))
-        rx_mw = dbm_to_mw(rx_dbm)
-        np.fill_diagonal(rx_mw, 0.0)
-        if period >= c.warmup_periods:
-            shared_first += int(np.count_nonzero(res == res[0]) > 1)
-            _tally_period(
-                p, c, res, rx_dbm, rx_mw, noise_dbm, noise_mw, tx_i, rx_i, pair_hop, sent, lost, rng
-            )
-        res, counter = _reselect(p, c, res, counter, rx_dbm, rx_mw, usable, usable_idx, n_cand, rng)
-    return SpsResult(np.arange(1, max_hops + 1) * spacing_m, sent, lost, shared_first, c.periods)
-
-
-def _tally_period(
-    p: Cv2xParams,
-    c: SpsConfig,
-    res: NDArray[np.int64],
-    rx_dbm: NDArray[np.float64],
-    rx_mw: NDArray[np.float64],
-    noise_dbm: float,
-    noise_mw: float,
-    tx_i: NDArray[np.int64],
-    rx_i: NDArray[np.int64],
-    pair_hop: NDArray[np.int64],
-    sent: NDArray[np.int64],
-    lost: NDArray[np.int64],
-    rng: np.random.Generator,
-) -> None:
-    """Add one period's fates of every tallied (tx, rx) pair to ``sent`` and ``lost``."""
-    n_res = p.subchannels * round(1000.0 / p.packet_rate_hz)
-    subframe = res // p.subchannels
-    onehot = np.zeros((res.size, n_res))
-    onehot[np.arange(res.size), res] = 1.0
-    per_res_mw = onehot.T @ rx_mw  # (resources, receivers): power received per resource
-    interf_mw = per_res_mw[res[tx_i], rx_i] - rx_mw[tx_i, rx_i]
-    hd = subframe[tx_i] == subframe[rx_i]
-    sen = ~hd & (rx_dbm[tx_i, rx_i] < p.sensing_threshold_dbm)
-    alive = ~hd & ~sen
-    u = rng.random(tx_i.size)
-    snr = rx_dbm[tx_i, rx_i] - noise_dbm
-    pro = alive & (u < bler(snr, p.bler_coding))
-    if c.collision_rule == "resource":
-        col = alive & ~pro & (interf_mw > 0.0)
-    else:
-        sinr = rx_dbm[tx_i, rx_i] - mw_to_dbm(interf_mw + noise_mw)
-        col = alive & ~pro & (u < bler(sinr, p.bler_coding))
-    sent += np.bincount(pair_hop, minlength=sent.size)
-    for k, mask in enumerate((hd, sen, pro, col)):
-        lost[:, k] += np.bincount(pair_hop[mask], minlength=sent.size)
-
-
-def _reselect(
-    p: Cv2xParams,
-    c: SpsConfig,
-    res: NDArray[np.int64],
-    counter: NDArray[np.int64],
-    rx_dbm: NDArray[np.float64],
-    rx_mw: NDArray[np.float64],
-    usable: NDArray[np.bool_],
-    usable_idx: NDArray[np.int64],
-    n_cand: int,
-    rng: np.random.Generator,
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Count down, and move the vehicles whose counter expired (and did not keep)."""
-    counter = counter - 1
-    expired = np.flatnonzero(counter <= 0)
-    counter[expired] = rng.integers(c.counter_min, c.counter_max + 1, expired.size)
-    movers = expired[rng.random(expired.size) >= c.keep_probability]
-    if movers.size == 0:
-        return res, counter
-    res = res.copy()
-    if not c.sensing:
-        res[movers] = rng.choice(usable_idx, movers.size)
-        return res, counter
-    n_res = usable.size
-    subframe = res // p.subchannels
-    # what each mover heard last period: nothing in its own subframe (half duplex)
-    heard = subframe[:, None] != subframe[None, movers]  # (transmitters, movers)
-    sensed_dbm = np.where(heard, rx_dbm[:, movers], -np.inf)
-    sensed_dbm[movers, np.arange(movers.size)] = -np.inf
-    order = np.argsort(res, kind="stable")
-    used, starts = np.unique(res[order], return_index=True)
-    max_dbm = np.full((movers.size, n_res), -np.inf)
-    max_dbm[:, used] = np.maximum.reduceat(sensed_dbm[order], starts, axis=0).T
-    rssi = (np.where(heard, rx_mw[:, movers], 0.0).T) @ _onehot(res, n_res)
-    max_dbm[:, ~usable] = np.inf
-    rssi[:, ~usable] = np.inf
-    # lowest threshold P_SEN + k * step that leaves n_cand resources
-    q = np.sort(max_dbm, axis=1)[:, n_cand - 1]
-    steps = np.maximum(0.0, np.ceil((q - p.sensing_threshold_dbm) / c.threshold_step_db))
-    thr = p.sensing_threshold_dbm + steps * c.threshold_step_db
-    available = max_dbm <= thr[:, None]
-    score = np.where(available, rssi + rng.random(rssi.shape) * 1e-30, np.inf)
-    cand = np.argsort(score, axis=1)[:, :n_cand]
-    n_ok = np.minimum(available.sum(axis=1), n_cand)
-    pick = (rng.random(movers.size) * np.maximum(n_ok, 1)).astype(int)
-    res[movers] = cand[np.arange(movers.size), pick]
-    return res, counter
+    warmup = max(c.warmup_periods, window if c.sensing else 0)
+    for period in range(warmup + c.periods):
+        counting = period >= warmup
+        shadow = rng.standard_normal((n, n)) * p.shadowing_sigma_db
+        u_fate = rng.random((n, n)) if counting else shadow  # unread while not tallying
+        run_period(
+            period,
+            rri,
+            n_sub,
+            window,
+            gen_offset,
+            res,
+            next_tx,
+            counter,
+            tx_in_period,
+            mean_rx,
+            tally_bin,
+            shadow,
+            u_fate,
+            rng.random(n),
+            rng.random(n),
+            rng.integers(c.counter_min, c.counter_max + 1, n).astype(np.int64),
+            np.uint64(rng.integers(0, 2**63)),
+            hist,
+            monitored,
+            sci_rsrp,
+            sci_time,
+            usable,
+            c.sensing,
+            c.keep_probability,
+            c.rsrp_threshold_dbm,
+            c.threshold_step_db,
+            n_cand,
+            p.sensing_threshold_dbm,
+            noise_dbm,
+            bx,
+            by,
+            c.collision_rule == "resource",
+            counting,
+            sent,
+            lost,
+            stats if counting else warm_stats,
+            rri * c.sci_periods,
+        )
+    first = int(stats[0])
+    return SpsResult(
+        centres,
+        sent,
+        lost,
+        int(stats[1]),
+        first,
+        float(stats[2] / max(first, 1)),
+        c.periods,
+    )
 
 
-def _onehot(res: NDArray[np.int64], n_res: int) -> NDArray[np.float64]:
-    out = np.zeros((res.size, n_res))
-    out[np.arange(res.size), res] = 1.0
+def simulate_sps_seeds(
+    params: Cv2xParams, config: SpsConfig, rngs: list[np.random.Generator]
+) -> SpsResult:
+    """``simulate_sps`` once per generator, tallies added."""
+    if not rngs:
+        raise ValueError("at least one generator is needed")
+    out = simulate_sps(params, config, rngs[0])
+    for rng in rngs[1:]:
+        out = out.merged(simulate_sps(params, config, rng))
     return out

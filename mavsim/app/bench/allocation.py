@@ -1,4 +1,4 @@
-"""``mavsim bench allocation``: the paper's sweeps and every solver's gap to ``global``.
+"""``mavsim bench allocation``: the paper's sweeps and every solver's gap to ``exact``.
 
 A composition-root module (imports ``agents.allocation``); register it on the bench app.
 """
@@ -23,8 +23,8 @@ if TYPE_CHECKING:
     from agents.allocation import AllocationProblem
 
 SWEEP_SOLVERS = ("paper", "uniform", "random")
-GAP_SOLVERS = ("paper", "reference", "uniform", "random")
-FLOOR_GAP = 0.005  # paper within 0.5 % of global on average
+GAP_SOLVERS = ("paper", "global", "reference", "uniform", "random")
+FLOOR_GAP = 0.005  # paper within 0.5 % of the optimum on average
 FLOOR_P50_MS = 1.0  # paper p50 for M <= 10
 SWEEP_M = 5
 SWEEP_WT = 50
@@ -98,7 +98,7 @@ def run_allocation_benchmark(
     seed: int = 0,
     paper_options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Sweeps (mean over ``sweep_reps`` helper draws) and gaps to ``global``."""
+    """Sweeps (mean over ``sweep_reps`` helper draws) and gaps to ``exact`` (certified)."""
     import numpy as np
 
     from agents.allocation import solve
@@ -137,14 +137,18 @@ def run_allocation_benchmark(
     ]
     rng = np.random.default_rng(seed + 2)
     pol = np.random.default_rng(seed + 3)
-    gaps: dict[str, list[float]] = {s: [] for s in (*GAP_SOLVERS, "global")}
-    times: dict[str, list[float]] = {s: [] for s in (*GAP_SOLVERS, "global")}
+    gaps: dict[str, list[float]] = {s: [] for s in ("exact", *GAP_SOLVERS)}
+    times: dict[str, list[float]] = {s: [] for s in ("exact", *GAP_SOLVERS)}
     worst = {"paper": 0.0}
+    optimal = 0
+    cert_gaps: list[float] = []
     for k in range(instances):
         prob = random_problem(rng, int(rng.integers(1, 11)), combination, objective)
-        g = solve(prob, "global")
-        times["global"].append(g.time_s)
-        gaps["global"].append(0.0)
+        g = solve(prob, "exact")
+        optimal += g.status == "optimal"
+        cert_gaps.append(float(g.info["relative_gap"]))
+        times["exact"].append(g.time_s)
+        gaps["exact"].append(0.0)
         for s in GAP_SOLVERS:
             if s == "reference" and k >= reference_instances:
                 continue
@@ -157,7 +161,7 @@ def run_allocation_benchmark(
             times[s].append(r.time_s)
         worst["paper"] = max(worst["paper"], gaps["paper"][-1])
     rows = []
-    for s in (*GAP_SOLVERS, "global"):
+    for s in ("exact", *GAP_SOLVERS):
         if not gaps[s]:
             continue
         t = np.array(times[s]) * 1e3
@@ -174,6 +178,7 @@ def run_allocation_benchmark(
             }
         )
     paper = next(r for r in rows if r["solver"] == "paper")
+    exact = next(r for r in rows if r["solver"] == "exact")
     return {
         "combination": combination,
         "objective": objective,
@@ -185,6 +190,10 @@ def run_allocation_benchmark(
             "paper_mean_gap_ok": paper["mean_gap"] <= FLOOR_GAP,
             "paper_p50_ms": paper["p50_ms"],
             "paper_p50_ok": paper["p50_ms"] <= FLOOR_P50_MS,
+            "exact_p50_ms": exact["p50_ms"],
+            "exact_p50_ok": exact["p50_ms"] <= FLOOR_P50_MS,
+            "exact_optimal_share": optimal / max(instances, 1),
+            "exact_max_certified_gap": max(cert_gaps) if cert_gaps else 0.0,
         },
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
     }
@@ -232,7 +241,7 @@ def bench_allocation_command(
         for i, v in enumerate(sw["values"]):
             t.add_row(str(v), *(f"{sw[s][i]:.4g}" for s in SWEEP_SOLVERS))
         con.print(t)
-    t = Table(title=f"gap to global, {instances} instances, M in 1..10")
+    t = Table(title=f"gap to exact (certified), {instances} instances, M in 1..10")
     for col in ("solver", "n", "mean gap", "max gap", "<= 0.1 %", "p50 ms", "p99 ms"):
         t.add_column(col, justify="right")
     for r in res["gaps"]:
@@ -251,6 +260,7 @@ def bench_allocation_command(
     p50_ok = "ok" if f["paper_p50_ok"] else "FAIL"
     con.print(
         f"floors: paper mean gap {f['paper_mean_gap']:.2e} ({gap_ok} <= 0.5 %), "
-        f"p50 {f['paper_p50_ms']:.3f} ms ({p50_ok} <= 1 ms); "
+        f"p50 {f['paper_p50_ms']:.3f} ms ({p50_ok} <= 1 ms); exact p50 "
+        f"{f['exact_p50_ms']:.3f} ms, optimal {f['exact_optimal_share']:.3f}; "
         f"{res['elapsed_s']} s on {res['machine']}"
     )

@@ -16,6 +16,9 @@ if TYPE_CHECKING:
     from transport.cv2x import Cv2xParams
 
 DEFAULT_DISTANCES = "0,50,100,150,200,250,300,350,400,450,500"
+MONTECARLO_BIN_M = 10.0
+MONTECARLO_MIN_RING_M = 2000.0
+MONTECARLO_INTERFERENCE_M = 1000.0
 
 
 def _parse_distances(text: str) -> list[float]:
@@ -61,6 +64,45 @@ def channel_table(params: Cv2xParams, distances_m: list[float], n_transmitters: 
     }
 
 
+def add_montecarlo(result: dict, params: Cv2xParams, seeds: int, periods: int) -> dict:
+    """Add ``pdr_montecarlo`` and the Monte Carlo's per-cause loss shares to every row.
+
+    The ring holds vehicles at uniform random positions at ``params.density_per_m``, long enough
+    for every tallied distance plus 1 km of interferers on each side (at least 2 km); each row
+    reads the 10 m distance bin nearest its distance. Seeds 0..K-1 are independent runs.
+    """
+    import numpy as np
+
+    from transport.cv2x.sps_montecarlo import CAUSE_COLUMNS, SpsConfig, simulate_sps_seeds
+
+    max_d = max(MONTECARLO_BIN_M, max(r["distance_m"] for r in result["rows"]))
+    ring_m = max(MONTECARLO_MIN_RING_M, 2.0 * (max_d + MONTECARLO_INTERFERENCE_M))
+    cfg = SpsConfig(
+        n_vehicles=max(2, round(ring_m * params.density_per_m)),
+        periods=periods,
+        max_distance_m=max_d + MONTECARLO_BIN_M / 2,
+        bin_m=MONTECARLO_BIN_M,
+    )
+    rngs = [np.random.default_rng(np.random.SeedSequence([28, k])) for k in range(seeds)]
+    mc = simulate_sps_seeds(params, cfg, rngs)
+    for row in result["rows"]:
+        k = mc.at(max(row["distance_m"], MONTECARLO_BIN_M))
+        row["pdr_montecarlo"] = float(mc.pdr[k])
+        row["montecarlo_shares"] = {c: float(mc.rate(c)[k]) for c in CAUSE_COLUMNS}
+        row["montecarlo_packets"] = int(mc.sent[k])
+    result["montecarlo"] = {
+        "seeds": seeds,
+        "periods": periods,
+        "ring_m": ring_m,
+        "n_vehicles": cfg.n_vehicles,
+        "bin_m": MONTECARLO_BIN_M,
+        "cbr": mc.cbr,
+        "keep_probability": cfg.keep_probability,
+        "placement": cfg.placement,
+    }
+    return result
+
+
 def channel_command(
     distances: Annotated[
         str, typer.Option(help="Comma-separated Tx-Rx distances in metres.")
@@ -80,6 +122,13 @@ def channel_command(
         int, typer.Option(min=1, max=1000, help="M of the paper's collision formula.")
     ] = 3,
     cbr: Annotated[float, typer.Option(min=0.0, max=0.99, help="CBR of the paper's w_T.")] = 0.0,
+    montecarlo: Annotated[
+        bool, typer.Option("--montecarlo", help="Add the SPS Monte Carlo's PDR and causes.")
+    ] = False,
+    seeds: Annotated[int, typer.Option(min=1, max=64, help="Monte Carlo seeds.")] = 2,
+    periods: Annotated[
+        int, typer.Option(min=1, max=5000, help="Monte Carlo 100 ms periods per seed.")
+    ] = 100,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Print each loss cause's probability and the PDR per distance."""
@@ -99,6 +148,8 @@ def channel_command(
     except ValueError as exc:
         raise UserError(str(exc)) from None
     result = channel_table(params, _parse_distances(distances), n_transmitters)
+    if montecarlo:
+        result = add_montecarlo(result, params, seeds, periods)
     if as_json:
         print(json.dumps(result))
         return
@@ -106,7 +157,8 @@ def channel_command(
         title=f"C-V2X link at {tx_power_dbm:g} dBm ({pathloss}, collision {collision}, "
         f"{combination} causes)"
     )
-    for col in ("distance m", "PL dB", "HD", "SEN", "PRO", "COL", "paper δEr", "PDR"):
+    cols = ["distance m", "PL dB", "HD", "SEN", "PRO", "COL", "paper δEr", "PDR"]
+    for col in cols + (["PDR MC"] if montecarlo else []):
         table.add_column(col, justify="right")
     for r in result["rows"]:
         table.add_row(
@@ -123,5 +175,6 @@ def channel_command(
                     "pdr",
                 )
             ),
+            *([f"{r['pdr_montecarlo']:.4f}"] if montecarlo else []),
         )
     Console().print(table)
