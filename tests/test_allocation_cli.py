@@ -89,7 +89,7 @@ def test_allocate_log_distance_and_independent(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("change", "needle"),
     [
-        ({"w_T": 5}, "w_T = 5 < M * w_min"),
+        ({"w_T": 5}, "w_T = 5 < sum of per-helper minimum blocks"),
         ({"P_T_mw": 0.0}, "P_T = 0 mW < sum of minimum powers"),
         ({"distances_m": []}, "need 1 to"),
         ({"distances_m": [1.0, "x"]}, "distances_m"),
@@ -143,8 +143,12 @@ def test_bench_allocation_quick() -> None:
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     names = [r["solver"] for r in out["gaps"]]
-    assert names == ["paper", "reference", "uniform", "random", "global"]
+    assert names == ["exact", "paper", "global", "reference", "uniform", "random"]
     assert out["floors"]["paper_mean_gap_ok"]
+    assert out["floors"]["exact_optimal_share"] == 1.0
+    gaps = {r["solver"]: r for r in out["gaps"]}
+    assert gaps["exact"]["max_gap"] == 0.0 and gaps["uniform"]["mean_gap"] > 0.5
+    assert gaps["global"]["mean_gap"] > -1e-3  # a continuous solver may beat the grid by a hair
     assert [s["x"] for s in out["sweeps"]] == ["w_T", "P_T_mw", "M", "M"]
     res = CliRunner().invoke(bench, ["--instances", "5", "--sweep-reps", "1", "--combination", "x"])
     assert isinstance(res.exception, UserError)
