@@ -115,3 +115,17 @@ def test_local_sweep_tables_resume_and_a_failed_cell(tmp_path):
         assert {k: v for k, v in a.items() if k != "wall_s"} == {
             k: v for k, v in b.items() if k != "wall_s"
         }
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--engine", "dask"], "--engine"),
+        (["--address", "10.0.0.1:6379"], "only with --engine ray"),
+    ],
+)
+def test_reproduce_engine_options_are_checked(argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "--quick", "--out", str(tmp_path / "o"), *argv])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and message in err and len(err.splitlines()) == 1, err

@@ -15,12 +15,14 @@ def run_local(
     workers: int | None,
     on_done: Any,
     catch_errors: bool,
+    pool_of_one: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run ``tasks`` over ``workers`` spawned processes; results in task order."""
+    """Run ``tasks`` over ``workers`` spawned processes (one worker runs in this process
+    unless ``pool_of_one``); results in task order."""
     n = max(1, min(workers or os.cpu_count() or 1, len(tasks) or 1))
     out: list[dict[str, Any] | None] = [None] * len(tasks)
     indexed = [{**t, "_index": i} for i, t in enumerate(tasks)]
-    if n == 1:  # in this process (task functions scope their own warning filters)
+    if n == 1 and not pool_of_one:  # in this process (task functions scope their warnings)
         results = (call(fn, t, catch_errors) for t in indexed)
         for r in results:
             out[r["task"]["_index"]] = r

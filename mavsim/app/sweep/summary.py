@@ -6,8 +6,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from mavsim.app.reproduce.stats import fmt_ci, mean_ci, paired_diff_ci
-
 GAIN = "f1_gain_vs_ego"
 METRICS: tuple[str, ...] = (
     "cooperative.f1",
@@ -44,6 +42,8 @@ def _value(row: dict[str, Any], metric: str) -> float | None:
 
 def summarize(rows: list[dict[str, Any]], axes: list[str]) -> tuple[list[str], list[dict]]:
     """Summary rows from the results table's ``ok`` rows; returns (columns, rows)."""
+    from mavsim.app.reproduce.stats import mean_ci, paired_diff_ci  # scipy: only when needed
+
     ok = [r for r in rows if r.get("status") == "ok"]
     groups: dict[tuple, dict[str, dict[int, dict[str, Any]]]] = {}
     for r in ok:
@@ -76,6 +76,8 @@ def summarize(rows: list[dict[str, Any]], axes: list[str]) -> tuple[list[str], l
 
 def summary_markdown(columns: list[str], rows: list[dict[str, Any]]) -> str:
     """The summary as a markdown table: ``mean ± ci95 (n)`` and the paired difference."""
+    from mavsim.app.reproduce.stats import fmt_ci
+
     axes = [c for c in columns if c not in SUMMARY_COLUMNS]
     head = [*axes, "policy", "metric", "mean ± 95 % CI (n)", "paired diff vs first policy (n)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
