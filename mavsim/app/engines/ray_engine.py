@@ -137,7 +137,8 @@ def run_ray(
     ray = _ray()
     started = _connect(address, workers)
     try:
-        n = max(1, min(workers or cluster_cpus(), len(tasks)))
+        # at most one actor per CPU: an actor that cannot be placed would hold its cell forever
+        n = max(1, min(workers or cluster_cpus(), cluster_cpus(), len(tasks)))
         return _dispatch(ray, tasks, fn, actors(n), on_done, catch_errors)
     finally:
         if started:

@@ -109,7 +109,9 @@ def run_sweep(
         log.close()
     wall = time.perf_counter() - t0
     coord_names = ["seed", "policy", *(k for k, _ in grid.axes)]
-    ordered = [records[c.key] for c in cells if c.key in records]
+    # this grid's spelling of each cell's coordinates (a resumed cell may have been logged
+    # with another spelling of the same value, e.g. 80 and 80.0)
+    ordered = [{**records[c.key], "coords": c.coords} for c in cells if c.key in records]
     columns, rows = table_rows(ordered, coord_names)
     files = write_table(out, "results", columns, rows)
     axes = [k for k, _ in grid.axes]
