@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 import uuid
 from pathlib import Path
 
@@ -29,6 +30,11 @@ from mavsim.app.sweep.grid import Grid, build_cells  # noqa: E402
 SCENE = "clear_highway"
 STEPS = 3
 MARKER = "MAVSIM_RAY_TEST_CLUSTER"
+START_ATTEMPTS = 2
+NODE_REGISTER_S = 180.0
+"""Ray gives a new node a fixed 30 s to register with the GCS (``ray/_private/node.py``); on
+this shared machine at load 35 on two cores both nodes missed it. The fixture lets Ray's own
+``services.get_node`` keep asking for up to this long, and tries the cluster twice."""
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -44,12 +50,43 @@ def _ours(marker: str) -> list[psutil.Process]:
     return out
 
 
+def _patient(get_node):
+    """``get_node`` retried for ``NODE_REGISTER_S`` before it raises."""
+
+    def wrapper(*args, **kwargs):
+        deadline = time.monotonic() + NODE_REGISTER_S
+        while True:
+            try:
+                return get_node(*args, **kwargs)
+            except RuntimeError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+
+    return wrapper
+
+
+def _stop(cl, marker: str) -> None:
+    """Disconnect, shut the cluster down, then end any process of ours it left behind."""
+    if ray.is_initialized():
+        release()
+        ray.shutdown()
+    if cl is not None:
+        cl.shutdown()
+    procs = _ours(marker)
+    for p in procs:
+        p.terminate()
+    _gone, alive = psutil.wait_procs(procs, timeout=10)
+    for p in alive:
+        p.kill()
+
+
 @pytest.fixture(scope="module")
 def cluster():
     """A head node and a second node (one CPU each) on 127.0.0.1, dashboard off, started with
     Ray's own multi-node harness (``ray.cluster_utils.Cluster``: real GCS, raylets and worker
     processes); the driver connects by address. Yields the head's address."""
-    from ray._private import ray_constants
+    from ray._private import ray_constants, services
     from ray.cluster_utils import Cluster
 
     marker = uuid.uuid4().hex
@@ -61,24 +98,25 @@ def cluster():
     temp = tempfile.mkdtemp(prefix="mvray")
     node = {"num_cpus": 1, "include_dashboard": False, "object_store_memory": 80 * 2**20}
     cl = None
+    patient = pytest.MonkeyPatch()
+    patient.setattr(services, "get_node", _patient(services.get_node))
     try:
-        cl = Cluster(initialize_head=True, head_node_args={**node, "temp_dir": temp})
-        cl.add_node(**node)
+        for attempt in range(START_ATTEMPTS):
+            try:
+                cl = Cluster(initialize_head=True, head_node_args={**node, "temp_dir": temp})
+                cl.add_node(**node)
+                break
+            except Exception:  # Ray gives a node 30 s to register (fixed in Ray's node.py)
+                _stop(cl, marker)
+                cl = None
+                if attempt == START_ATTEMPTS - 1:
+                    raise
         ray.init(address=cl.address, configure_logging=False, log_to_driver=False)
         cl.wait_for_nodes()
         yield cl.address
     finally:
-        if ray.is_initialized():
-            release()
-            ray.shutdown()
-        if cl is not None:
-            cl.shutdown()
-        procs = _ours(marker)  # anything the harness left behind
-        for p in procs:
-            p.terminate()
-        _gone, alive = psutil.wait_procs(procs, timeout=10)
-        for p in alive:
-            p.kill()
+        patient.undo()
+        _stop(cl, marker)
         ray_constants.ENABLE_RAY_CLUSTER = was_cluster
         for k, v in saved.items():
             if v is None:
