@@ -7,10 +7,22 @@ from pathlib import Path
 from typing import Any
 
 from mavsim.errors import UserError
+from mavsim.resources import shipped_dir
+
+
+def input_path(path: Path) -> Path:
+    """``path``, or for a relative ``examples/...`` path that does not exist here the shipped
+    example of that name (so the README's commands work outside the repository too)."""
+    parts = path.parts
+    if path.exists() or path.is_absolute() or len(parts) < 2 or parts[0] != "examples":
+        return path
+    shipped = shipped_dir("examples").joinpath(*parts[1:])
+    return shipped if shipped.is_file() else path
 
 
 def read_json_file(path: Path, max_bytes: int) -> Any:
-    """Parse ``path`` as UTF-8 JSON of at most ``max_bytes`` bytes."""
+    """Parse ``path`` (``input_path``) as UTF-8 JSON of at most ``max_bytes`` bytes."""
+    path = input_path(path)
     try:
         if path.stat().st_size > max_bytes:
             raise UserError(f"{path}: larger than {max_bytes // 2**20} MiB")

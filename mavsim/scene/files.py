@@ -1,7 +1,7 @@
 """Where scene files are: names resolve in ``./scenes`` first, then in the shipped scenes.
 
 The shipped scenes are the repository's ``scenes/*.yaml``; a wheel carries them as package data
-in ``mavsim/shipped/scenes`` (pyproject maps the folder there), a source checkout (or an editable
+in ``mavsim/shipped/scenes`` (``setup.py``'s build step), a source checkout (or an editable
 install) reads them from ``scenes/`` beside the package. Light on purpose: no pydantic, no yaml,
 so ``mavsim scene list`` and ``mavsim --help`` start fast.
 """
@@ -11,14 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from mavsim.errors import UserError
+from mavsim.resources import shipped_dir
 from mavsim.scene.names import DEFAULT_SCENE
 
 __all__ = ["DEFAULT_SCENE", "SceneError", "resolve_scene_path", "scene_dirs", "shipped_scenes"]
-_PACKAGE_DIR = Path(__file__).resolve().parents[1]
-PACKAGE_SCENES_DIR = _PACKAGE_DIR / "shipped" / "scenes"
-"""The shipped scenes inside an installed wheel."""
-SOURCE_SCENES_DIR = _PACKAGE_DIR.parent / "scenes"
-"""The shipped scenes in a source checkout (the repository's ``scenes/``)."""
 
 
 class SceneError(UserError):
@@ -27,10 +23,8 @@ class SceneError(UserError):
 
 def shipped_scenes_dir() -> Path:
     """The folder of the shipped scenes: the wheel's package data, else the checkout's
-    ``scenes/`` (the path of the latter even when it does not exist, for error messages)."""
-    if PACKAGE_SCENES_DIR.is_dir():
-        return PACKAGE_SCENES_DIR
-    return SOURCE_SCENES_DIR
+    ``scenes/`` (``mavsim.resources``)."""
+    return shipped_dir("scenes")
 
 
 def shipped_scenes() -> list[Path]:
