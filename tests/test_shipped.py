@@ -58,4 +58,3 @@ def test_unknown_scene_lists_the_known_ones(tmp_path: Path, monkeypatch) -> None
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SceneError, match="winding_road"):
         resolve_scene_path("nope")
-
