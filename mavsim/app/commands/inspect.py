@@ -13,12 +13,20 @@ from rich.text import Text
 
 # mavsim.recorder (and rerun) are imported inside the command: other commands stay fast.
 
+MEAN_NOTE = (
+    "mean of steps: the unweighted mean of the per-step values logged in the recording (every "
+    "step counts once, however many pedestrians it had); `mavsim run`'s table and summary JSON "
+    "pool the detections of all steps (true and false positives and misses summed, then "
+    "precision, recall and F1), so the two differ."
+)
+
 
 def inspect_command(
     file: Annotated[Path, typer.Argument(metavar="FILE", help="An episode recording (.rrd).")],
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Summarise a recording: its agents, steps, rows per entity and each metric's last/mean."""
+    """Summarise a recording: its agents, steps, rows per entity and each metric's last value
+    and mean of the per-step values (not the pooled figures of mavsim run's table)."""
     from mavsim.recorder.reader import read_recording
 
     summary = read_recording(file)
@@ -42,7 +50,15 @@ def inspect_command(
             _steps_text(summary.detection_steps.get(agent, ()), summary.steps),
         )
     console.print(agents)
-    metrics = Table("metric", "last", "mean", "steps", title="Metrics")
+    metrics = Table(
+        "metric",
+        "last",
+        "mean of steps",
+        "steps",
+        title="Metrics",
+        caption=MEAN_NOTE,
+        caption_justify="left",
+    )
     for name, m in summary.metrics.items():
         metrics.add_row(name, f"{m.last:.4g}", f"{m.mean:.4g}", str(m.count))
     console.print(metrics)

@@ -187,10 +187,16 @@ def render_command(
 
 
 def gallery_command(
-    out: Annotated[Path, typer.Option(help="Folder for the PNGs.")] = Path("docs/gallery"),
+    out: Annotated[
+        Path, typer.Option(help="Folder for the PNGs (docs/gallery to update the docs' copy).")
+    ] = Path("recordings/gallery"),
     scale: Annotated[int, typer.Option(min=1, max=4, help="Upscale of the contact sheet.")] = 2,
 ) -> None:
-    """Render the documentation gallery: clear, 150 m fog, 50 m fog, strong blur, winding road."""
+    """Render the documentation gallery: clear, 150 m fog, 50 m fog, strong blur, winding road.
+
+    Byte for byte the same on one machine (seeded noise, PNGs without timestamps); another CPU
+    may round the compiled kernels' float arithmetic differently, so the default folder is
+    recordings/gallery and the committed docs/gallery changes only when asked to."""
     import numpy as np
 
     tiles = []

@@ -20,6 +20,8 @@ if TYPE_CHECKING:
     from mavsim.app.reproduce.plan import Plan
 
 DEFAULT_OUT = Path("recordings/reproduce")
+REPORT_NAMES = {"energy_j": "energy per delivered packet"}
+"""Table keys as report.md names them (``energy_j`` holds J; the report shows it in mJ)."""
 
 
 def _csv_rows(tables: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
@@ -201,7 +203,9 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
             xs = c[sweep]["values"]
             lines += [
                 "",
-                f"| {comb}: {key} ({unit}) vs {sweep} | " + " | ".join(str(x) for x in xs) + " |",
+                f"| {comb}: {REPORT_NAMES.get(key, key)} ({unit}) vs {sweep} | "
+                + " | ".join(str(x) for x in xs)
+                + " |",
                 "|---|" + "---|" * len(xs),
             ]
             for s in ("paper", "uniform", "random"):

@@ -48,10 +48,13 @@ def _bars(ax: Any, labels: list[str], groups: dict[str, dict[str, Any]], paper: 
         ax.bar(x + (j - 1) * width, mean, width, yerr=ci, capsize=2, label=f"{m} (mavsim)")
         if paper:
             pv = [paper.get(c, {}).get(m, np.nan) for c in labels]
-            ax.scatter(x + (j - 1) * width, pv, marker="_", s=180, color="k", zorder=3)
+            tick = "paper" if j == 0 else None
+            ax.scatter(x + (j - 1) * width, pv, marker="_", s=180, color="k", zorder=3, label=tick)
     ax.set_xticks(x, labels, rotation=20)
-    ax.set_ylim(0, 1)
-    ax.legend(fontsize=7, loc="upper left")
+    # the legend in a band above 1 (no bar reaches it), so it covers no bar
+    ax.set_ylim(0, 1.2)
+    ax.set_yticks(np.linspace(0, 1, 6))
+    ax.legend(fontsize=7, loc="upper center", ncol=4, frameon=False)
 
 
 def fig_table1(t: dict[str, Any], out: Path) -> Path:
@@ -153,14 +156,16 @@ def fig_snapshot(t: dict[str, Any], out: Path) -> Path:
 
 
 def fig_allocation(t: dict[str, Any], out: Path, comb: str) -> Path:
-    """Throughput vs w_T, vs P_T, vs M; energy and bits per joule vs M."""
+    """Throughput vs w_T, vs P_T, vs M; energy and bits per joule vs M. The energy is the
+    paper's E = P T / (1 - delta_Er) summed over the helpers: the expected energy to deliver one
+    packet from each (``energy_j`` in the tables, in J; plotted in mJ)."""
     c = t[comb]
     fig, axes = plt.subplots(1, 5, figsize=(18, 3.4))
     panels = (
         ("w_T", "throughput_bps", "total RBs w_T", "throughput (Mbit/s)", 1e-6),
         ("P_T_mw", "throughput_bps", "total power P_T (mW)", "throughput (Mbit/s)", 1e-6),
         ("M", "throughput_bps", "number of vehicles M", "throughput (Mbit/s)", 1e-6),
-        ("M", "energy_j", "number of vehicles M", "energy per slot (mJ)", 1e3),
+        ("M", "energy_j", "number of vehicles M", "energy per delivered packet (mJ)", 1e3),
         ("M", "bits_per_joule", "number of vehicles M", "throughput / energy (bit/J)", 1.0),
     )
     for ax, (sweep, key, xl, yl, scale) in zip(axes, panels, strict=True):
@@ -223,6 +228,8 @@ def fig_pdr(t: dict[str, Any], out: Path) -> Path:
         axes[1].plot(an["distance_m"], an[cause], color=f"C{j}", label=f"{cause} (model)")
         mean, ci = _mc(mc[cause])
         axes[1].errorbar(d, mean, yerr=ci, fmt=".", color=f"C{j}", capsize=1)
+    # one legend entry for the Monte-Carlo points of every cause (coloured like its line)
+    axes[1].errorbar([], [], yerr=[], fmt=".", color="0.35", capsize=1, label="SPS Monte Carlo")
     axes[1].set_ylabel("packets lost to the cause (share)")
     for ax in axes:
         ax.set_xlabel("Tx-Rx distance (m)")
