@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from agents.allocation import AllocationProblem
 
 MAX_INSTANCE_BYTES = 16 * 1024 * 1024
-SOLVER_NAMES = ("paper", "reference", "global", "uniform", "random")
+SOLVER_NAMES = ("paper", "exact", "reference", "global", "uniform", "random")
 """``agents.allocation.SOLVER_NAMES`` for the help text without importing the solvers
 (tests/test_cli_startup.py checks the two agree)."""
 
