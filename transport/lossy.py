@@ -24,6 +24,7 @@ from transport.codec import DecodeError, decode, encode
 from transport.cv2x.link import LinkModel
 from transport.cv2x.transport_block import DEFAULT_MCS, split_payload, transport_block_bytes
 from transport.drops import drop_uniform, drop_uniform_one
+from transport.faults import LinkFaults
 from transport.messages import Message, Packet
 
 PositionFn = Callable[[int], tuple[float, float]]
@@ -61,6 +62,8 @@ class LossyLink:
         seed: the channel seed (``mavsim.seeding`` concern "channel").
         mcs: modulation and coding of the transport blocks (``transport_block.MCS_TABLE``).
         n_transmitters: M of the paper's collision formula.
+        faults: injected faults (dead radios, forced drops; ``transport.faults``), decided
+            before the link model; None: none.
     """
 
     def __init__(
@@ -72,9 +75,11 @@ class LossyLink:
         seed: int,
         mcs: str = DEFAULT_MCS,
         n_transmitters: int = 1,
+        faults: LinkFaults | None = None,
     ) -> None:
         self.bus, self.run, self.agent, self.model, self.seed = bus, run, agent, model, seed
         self.mcs, self.n_transmitters = mcs, n_transmitters
+        self.faults = faults
         self.drops: list[DropRecord] = []
         self.counts: Counter[str] = Counter()
         self._seq = 0
@@ -242,6 +247,12 @@ class LossyLink:
                 self._link_cache.clear()
             self._link_cache[key] = link
         names, edges, pdr = link
+        if self.faults is not None:
+            forced = self.faults.forced_cause(
+                self.seed, int(step), sender, self.agent, int(seq), int(packet_index)
+            )
+            if forced is not None:
+                return forced, pdr
         u = drop_uniform_one(self.seed, int(step), sender, self.agent, int(seq), int(packet_index))
         which = int(np.sum(u >= edges))
         return (None if which == len(names) else names[which]), pdr
@@ -270,4 +281,13 @@ class LossyLink:
         )
         which = np.sum(u[None] >= edges, axis=0)  # index of the first edge above u
         labels = np.array([*names, DELIVERED])
-        return labels[which], np.broadcast_to(errors.pdr, shape)
+        causes = labels[which]
+        if self.faults is not None:
+            forced = self.faults.forced_causes(
+                self.seed, step, sender, self.agent, seq, packet_index
+            )
+            forced = np.broadcast_to(forced, shape)
+            hit = forced != None  # noqa: E711 - elementwise on an object array
+            if hit.any():
+                causes = np.where(hit, forced, causes).astype(np.str_)
+        return causes, np.broadcast_to(errors.pdr, shape)

@@ -20,6 +20,7 @@ from pettingzoo import ParallelEnv
 
 from mavsim.env import spaces as sp
 from mavsim.env.actions import Outbox, StepLog, sanitize_grants, thumbnail_jpeg
+from mavsim.env.faults import link_faults, radio_delay
 from mavsim.env.names import EGO, helper_names
 from mavsim.env.observe import observations
 from mavsim.env.radio import Radio
@@ -137,6 +138,7 @@ class CooperativePerceptionEnv(ParallelEnv):
             self._make_link,
             self._position_at,
             hub=EGO,
+            delay_steps=radio_delay(self.scene),
         )
         self.agents = list(self.possible_agents)
         self.step_count = 0
@@ -280,7 +282,13 @@ class CooperativePerceptionEnv(ParallelEnv):
         model = self._shared_model
         seed = int(rng_for(self._seed, "channel").integers(0, 2**63 - 1))
         return LossyLink(
-            self._bus, f"run{self._seed}", agent, model, seed, n_transmitters=self._m_tx()
+            self._bus,
+            f"run{self._seed}",
+            agent,
+            model,
+            seed,
+            n_transmitters=self._m_tx(),
+            faults=link_faults(self.scene),
         )
 
     def _m_tx(self) -> int:

@@ -21,6 +21,8 @@ from transport.messages import Message
 
 PositionAt = Callable[[str, int], tuple[float, float]]
 """(agent, step) -> the agent's antenna position (x_m, y_m) at that step."""
+DelayOf = Callable[[str, str], int]
+"""(sender, receiver) -> extra delay in steps of a delivered message (an injected fault)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +51,8 @@ class MessageFate:
     nbytes: int
     delivered: bool
     cause: str | None
+    delay_steps: int = 0
+    """Extra steps a delivered message waits before its receiver sees it (a fault)."""
 
 
 class Radio:
@@ -64,6 +68,9 @@ class Radio:
         hub: when set, the other agents listen to the hub only (helpers need nothing from
             each other: the protocol is ego <-> helper), which saves decoding every helper's
             packets at every other helper; None: everyone hears everyone.
+        delay_steps: an injected fixed extra delay per (sender, receiver): a message
+            delivered at step k reaches the inbox ``collect`` returns at step k + delay
+            instead of k; None: no delay.
     """
 
     def __init__(
@@ -75,6 +82,7 @@ class Radio:
         position_at: PositionAt,
         settle_timeout_s: float = 2.0,
         hub: str | None = None,
+        delay_steps: DelayOf | None = None,
     ) -> None:
         self.bus, self.run, self.agents = bus, run, list(agents)
         self.links = {a: make_link(a) for a in self.agents}
@@ -86,6 +94,9 @@ class Radio:
         self._published: dict[str, int] = {a: 0 for a in self.agents}
         self._sent: list[SentMessage] = []
         self._drop_marks = {a: 0 for a in self.agents}
+        self._delay_of = delay_steps
+        self._round = 0  # how many times collect ran: the step being delivered
+        self._held: list[tuple[int, str, Message]] = []  # (release round, receiver, message)
         self._subs: list[Subscription] = []
         for a in self.agents:
             heard = "*" if hub is None or a == hub else hub
@@ -99,8 +110,12 @@ class Radio:
 
     def _handler(self, receiver: str) -> Callable[[str, Message], None]:
         def on_message(_key: str, message: Message) -> None:
+            delay = self._delay_of(message.sender, receiver) if self._delay_of else 0
             with self._lock:
-                self._inbox[receiver].append(message)
+                if delay > 0:
+                    self._held.append((self._round + delay, receiver, message))
+                else:
+                    self._inbox[receiver].append(message)
                 self._delivered.add((receiver, message.sender, message.seq))
 
         return on_message
@@ -169,6 +184,11 @@ class Radio:
             self._inbox = {a: [] for a in self.agents}
             delivered = set(self._delivered)
             self._delivered.clear()
+            due = [h for h in self._held if h[0] <= self._round]
+            self._held = [h for h in self._held if h[0] > self._round]
+            self._round += 1
+        for receiver in {r for _, r, _ in due}:  # held messages first: they were sent earlier
+            inbox[receiver] = [m for _, r, m in due if r == receiver] + inbox[receiver]
         causes: dict[tuple[str, str, int], str] = {}
         for a in self.agents:
             drops = self.links[a].drops
@@ -180,6 +200,7 @@ class Radio:
             for r in m.receivers:
                 key = (r, m.sender, m.seq)
                 ok = key in delivered
+                delay = self._delay_of(m.sender, r) if ok and self._delay_of else 0
                 fates.append(
                     MessageFate(
                         m.step,
@@ -191,6 +212,7 @@ class Radio:
                         m.nbytes,
                         ok,
                         None if ok else causes.get(key, "late"),
+                        delay,
                     )
                 )
         self._sent = []

@@ -97,6 +97,30 @@ def _default_types() -> dict[str, VehicleType]:
     }
 
 
+VehicleKind = Literal["car", "van", "truck"]
+MAX_EXPLICIT = 64  # hand-placed vehicles or pedestrians in one scene
+PLACEMENT_GAP_M = 1.0  # free road required between two hand-placed vehicles of one lane
+
+
+class PlacedVehicle(_Section):
+    """One vehicle placed by hand (``traffic.explicit``), at constant speed in its lane."""
+
+    ahead_m: float = Field(
+        ge=-10_000.0,
+        le=50_000.0,
+        description="Arc length of its centre ahead of the ego's start in m (negative: behind).",
+    )
+    lane: int = Field(0, ge=0, description="Lane index, 0 = rightmost. Default 0.")
+    type: VehicleKind = Field("car", description="Vehicle type. Default car.")
+    speed_mps: NonNegFloat = Field(25.0, le=70.0, description="Speed in m/s. Default 25.")
+    volunteer: bool = Field(
+        True,
+        description="Answers the ego's requests: the volunteers are the volunteer vehicles "
+        "ahead of the ego, nearest first (vehicle_1 the nearest); false: traffic only (an "
+        "occluding truck). Default true.",
+    )
+
+
 class Traffic(_Section):
     """Traffic by the paper's model: a Poisson point process per lane and truncated-Gaussian
     speeds; constant velocity and lane following over the CP interval."""
@@ -121,6 +145,13 @@ class Traffic(_Section):
     types: dict[Literal["car", "van", "truck"], VehicleType] = Field(
         default_factory=_default_types,
         description="Vehicle types with share and size. Default car 0.65, van 0.2, truck 0.15.",
+    )
+    explicit: list[PlacedVehicle] | None = Field(
+        None,
+        max_length=MAX_EXPLICIT,
+        description="Vehicles placed by hand; when given they replace the PPP traffic (the "
+        "ego plus exactly these, no jitter; cp.volunteers must not exceed the volunteer "
+        "vehicles ahead). Default null: PPP traffic.",
     )
 
     @model_validator(mode="after")
@@ -166,6 +197,31 @@ class Placement(_Section):
         return self
 
 
+class PlacedPedestrian(_Section):
+    """One pedestrian placed by hand (``pedestrians.explicit``)."""
+
+    ahead_m: float = Field(
+        ge=-10_000.0, le=50_000.0, description="Arc length ahead of the ego's start in m."
+    )
+    side: Literal["right", "left"] = Field("right", description="Road side. Default right.")
+    offset_m: float = Field(
+        1.0,
+        ge=-30.0,
+        le=30.0,
+        description="Lateral distance beyond the carriageway edge on that side in m (0 to "
+        "road.shoulder_width_m: on the shoulder; more: roadside; negative: on the "
+        "carriageway). Default 1.",
+    )
+    height_m: float = Field(1.75, ge=0.5, le=2.5, description="Height in m. Default 1.75.")
+    crossing_mps: float = Field(
+        0.0,
+        ge=-3.0,
+        le=3.0,
+        description="Walking speed across the road in m/s (positive: towards the left "
+        "side); 0 stands still. Default 0.",
+    )
+
+
 class Pedestrians(_Section):
     """Pedestrians: the objects to detect."""
 
@@ -200,6 +256,12 @@ class Pedestrians(_Section):
     )
     walking_share: Fraction = Field(
         0.6, description="Fraction walking (the rest stand). Default 0.6."
+    )
+    explicit: list[PlacedPedestrian] | None = Field(
+        None,
+        max_length=MAX_EXPLICIT,
+        description="Pedestrians placed by hand; when given they replace the random ones "
+        "(count and density are then ignored; incidents still bring theirs). Default null.",
     )
 
     @model_validator(mode="before")
@@ -356,6 +418,53 @@ class CooperativePerception(_Section):
         return self
 
 
+AGENT_PATTERN = r"^(\*|ego|vehicle_[1-9][0-9]?)$"
+FORCED_CAUSES = ("half_duplex", "sensing", "propagation", "collision")
+
+
+class ForcedDrop(_Section):
+    """Packets from ``sender`` to ``receiver`` lost to ``cause`` with ``probability`` (on an
+    independent seeded draw, before the link model's own losses)."""
+
+    cause: Literal["half_duplex", "sensing", "propagation", "collision"] = Field(
+        description="The cause the drops are recorded with."
+    )
+    sender: str = Field("*", pattern=AGENT_PATTERN, description="Agent id or * (any). Default *.")
+    receiver: str = Field("*", pattern=AGENT_PATTERN, description="Agent id or * (any). Default *.")
+    probability: Fraction = Field(1.0, description="Share of packets forced lost. Default 1.")
+
+
+class FixedDelay(_Section):
+    """Messages from ``sender`` to ``receiver`` reach it ``steps`` steps later than the
+    lockstep radio would deliver them."""
+
+    steps: int = Field(ge=1, le=100, description="Extra delay in steps of cp.dt_s.")
+    sender: str = Field("*", pattern=AGENT_PATTERN, description="Agent id or * (any). Default *.")
+    receiver: str = Field("*", pattern=AGENT_PATTERN, description="Agent id or * (any). Default *.")
+
+
+class RadioFaults(_Section):
+    """Injected radio faults, for tests and what-if runs (``mavsim.testing`` fixtures)."""
+
+    dead: list[Annotated[str, Field(pattern=AGENT_PATTERN)]] = Field(
+        default_factory=list,
+        max_length=65,
+        description="Agents whose radio is dead: every packet they send or should receive is "
+        "lost with cause dead_radio. Default none.",
+    )
+    drops: list[ForcedDrop] = Field(
+        default_factory=list, max_length=64, description="Forced packet drops. Default none."
+    )
+    delays: list[FixedDelay] = Field(
+        default_factory=list, max_length=64, description="Fixed extra delays. Default none."
+    )
+
+    @property
+    def any(self) -> bool:
+        """True when some fault is configured."""
+        return bool(self.dead or self.drops or self.delays)
+
+
 class Radio(_Section):
     """The C-V2X sidelink between agents (transport/cv2x) and the ego's resource budget."""
 
@@ -399,6 +508,7 @@ class Radio(_Section):
     jpeg_quality: int = Field(
         70, ge=10, le=100, description="JPEG quality of shared frames. Default 70."
     )
+    faults: RadioFaults = Field(default_factory=RadioFaults)
 
     @model_validator(mode="after")
     def _check(self) -> Radio:
@@ -529,4 +639,81 @@ class Scene(_Section):
             )
         if self.ego.type not in self.traffic.types:
             raise ValueError(f"ego.type {self.ego.type!r} must be one of traffic.types")
+        self._check_explicit_vehicles()
+        self._check_explicit_pedestrians()
+        self._check_fault_agents()
         return self
+
+    def _check_explicit_vehicles(self) -> None:
+        placed = self.traffic.explicit
+        if placed is None:
+            return
+        ego, length = self.ego, self.road.length_m
+        rows = [("ego", 0.0, ego.lane, ego.type)]
+        for k, v in enumerate(placed):
+            where = f"traffic.explicit.{k}"
+            if v.lane >= self.road.lanes:
+                raise ValueError(
+                    f"{where}.lane ({v.lane}) is off the road: lanes are 0 .. {self.road.lanes - 1}"
+                )
+            if v.type not in self.traffic.types:
+                raise ValueError(f"{where}.type {v.type!r} must be one of traffic.types")
+            s = ego.start_m + v.ahead_m
+            if not 0.0 <= s < length:
+                raise ValueError(
+                    f"{where}.ahead_m ({v.ahead_m}) is off the road: ego.start_m + ahead_m must "
+                    f"lie in [0, road.length_m = {length})"
+                )
+            rows.append((where, v.ahead_m, v.lane, v.type))
+        for i, (name_a, s_a, lane_a, type_a) in enumerate(rows):
+            for name_b, s_b, lane_b, type_b in rows[i + 1 :]:
+                need = 0.5 * (
+                    self.traffic.types[type_a].length_m + self.traffic.types[type_b].length_m
+                )
+                if lane_a == lane_b and abs(s_a - s_b) < need + PLACEMENT_GAP_M:
+                    raise ValueError(
+                        f"{name_b} (lane {lane_b}, ahead_m {s_b}) overlaps {name_a} (ahead_m "
+                        f"{s_a}): centres of a {type_a} and a {type_b} in one lane must be at "
+                        f"least {need + PLACEMENT_GAP_M:g} m apart"
+                    )
+        ahead = sum(1 for v in placed if v.volunteer and v.ahead_m > 0)
+        if ahead < self.cp.volunteers:
+            raise ValueError(
+                f"traffic.explicit has {ahead} volunteer vehicles ahead of the ego, fewer than "
+                f"cp.volunteers ({self.cp.volunteers}): add helpers or lower cp.volunteers"
+            )
+
+    def _check_explicit_pedestrians(self) -> None:
+        placed = self.pedestrians.explicit
+        if placed is None:
+            return
+        length, edge_m = self.road.length_m, self.road.lanes * self.road.lane_width_m / 2
+        for k, p in enumerate(placed):
+            where = f"pedestrians.explicit.{k}"
+            if not 0.0 <= self.ego.start_m + p.ahead_m < length:
+                raise ValueError(
+                    f"{where}.ahead_m ({p.ahead_m}) is off the road: ego.start_m + ahead_m must "
+                    f"lie in [0, road.length_m = {length})"
+                )
+            if p.offset_m < -2 * edge_m:
+                raise ValueError(
+                    f"{where}.offset_m ({p.offset_m}) is beyond the far edge of the "
+                    f"carriageway: allowed >= {-2 * edge_m:g} (the road is {2 * edge_m:g} m wide)"
+                )
+
+    def _check_fault_agents(self) -> None:
+        n = self.cp.volunteers
+        f = self.radio.faults
+        named = [("radio.faults.dead", a) for a in f.dead]
+        for part, items in (("drops", f.drops), ("delays", f.delays)):
+            for k, item in enumerate(items):
+                named += [
+                    (f"radio.faults.{part}.{k}.sender", item.sender),
+                    (f"radio.faults.{part}.{k}.receiver", item.receiver),
+                ]
+        for where, agent in named:
+            if agent.startswith("vehicle_") and int(agent[8:]) > n:
+                raise ValueError(
+                    f"{where}: {agent!r} is not an agent; allowed: *, ego, vehicle_1 .. "
+                    f"vehicle_{n} (cp.volunteers = {n})"
+                )

@@ -67,6 +67,8 @@ def populate_vehicles(
         ego at t = 0, nearest first).
     """
     tr, ego, cp = scene.traffic, scene.ego, scene.cp
+    if tr.explicit is not None:
+        return _explicit_vehicles(scene, road, rng)
     kinds = [k for k in VEHICLE_KINDS if k in tr.types]
     shares = np.array([tr.types[k].share for k in kinds], dtype=float)
     shares = shares / shares.sum()
@@ -159,9 +161,62 @@ def populate_vehicles(
     return vehicles, ahead[: cp.volunteers]
 
 
+def _explicit_vehicles(
+    scene: Scene, road: Road, rng: np.random.Generator
+) -> tuple[Vehicles, np.ndarray]:
+    """The ego plus the hand-placed vehicles of ``traffic.explicit`` (no jitter), then the
+    incidents' stopped vehicles; the volunteers are the volunteer vehicles ahead, nearest
+    first."""
+    tr, ego, cp = scene.traffic, scene.ego, scene.cp
+    placed = tr.explicit or []
+    names = [ego.type, *(v.type for v in placed)]
+    s0 = [ego.start_m, *(ego.start_m + v.ahead_m for v in placed)]
+    lanes = [ego.lane, *(v.lane for v in placed)]
+    speeds = [ego.speed_mps, *(v.speed_mps for v in placed)]
+    colors = [np.array([200, 200, 210], np.uint8)]
+    for v in placed:
+        palette = TRUCK_COLORS if v.type == "truck" else CAR_COLORS
+        colors.append(palette[rng.integers(0, len(palette))])
+    stopped = [False] * len(names)
+    volunteer = [False, *(v.volunteer for v in placed)]
+    for inc in scene.incidents:
+        for j in range(inc.vehicles):
+            names.append("car" if "car" in tr.types else next(iter(tr.types)))
+            s0.append(ego.start_m + inc.at_m + INCIDENT_SPACING_M * j)
+            lanes.append(inc.lane)
+            speeds.append(0.0)
+            colors.append(CAR_COLORS[rng.integers(0, len(CAR_COLORS))])
+            stopped.append(True)
+            volunteer.append(False)
+    dims = np.array(
+        [[tr.types[n].length_m, tr.types[n].width_m, tr.types[n].height_m] for n in names]
+    )
+    lane = np.array(lanes, int)
+    vehicles = Vehicles(
+        s0_m=np.array(s0, float),
+        lane=lane,
+        l_m=np.asarray(road.lane_center_m(lane), float),
+        speed_mps=np.array(speeds, float),
+        kind=np.array([VEHICLE_KINDS.index(n) for n in names]),
+        length_m=dims[:, 0],
+        width_m=dims[:, 1],
+        height_m=dims[:, 2],
+        color_rgb=np.array(colors, np.uint8),
+        stopped=np.array(stopped, bool),
+    )
+    ahead = np.flatnonzero((vehicles.s0_m > ego.start_m) & np.array(volunteer))
+    ahead = ahead[np.argsort(vehicles.s0_m[ahead] - ego.start_m, kind="stable")]
+    return vehicles, ahead[: cp.volunteers]
+
+
 def populate_pedestrians(scene: Scene, road: Road, rng: np.random.Generator) -> Pedestrians:
-    """Pedestrians by count or Poisson density, placed roadside, on the shoulder or crossing."""
+    """Pedestrians by count or Poisson density, placed roadside, on the shoulder or crossing
+    (or the hand-placed ones of ``pedestrians.explicit``)."""
     ps = scene.pedestrians
+    if ps.explicit is not None:
+        peds = _explicit_pedestrians(scene, road, rng)
+        extra = [_incident_people(scene, road, inc, rng) for inc in scene.incidents]
+        return _concat_peds([peds, *extra]) if extra else peds
     lo, hi = ps.interval_m
     if ps.count is not None:
         n = ps.count
@@ -192,6 +247,30 @@ def populate_pedestrians(scene: Scene, road: Road, rng: np.random.Generator) -> 
     peds = Pedestrians(s0, l0, vs, vl, height, walking, phase, placement, skin, shirt, trousers)
     extra = [_incident_people(scene, road, inc, rng) for inc in scene.incidents]
     return _concat_peds([peds, *extra]) if extra else peds
+
+
+def _explicit_pedestrians(scene: Scene, road: Road, rng: np.random.Generator) -> Pedestrians:
+    """The hand-placed pedestrians: placement shoulder / roadside / crossing from the offset."""
+    placed = scene.pedestrians.explicit or []
+    n = len(placed)
+    edge, sh = road.half_width_m, scene.road.shoulder_width_m
+    sign = np.array([-1.0 if p.side == "right" else 1.0 for p in placed])  # right: l < 0
+    offset = np.array([p.offset_m for p in placed], float)
+    placement = np.where(offset < 0, 2, np.where(offset <= sh, 1, 0))
+    crossing = np.array([p.crossing_mps for p in placed], float)
+    return Pedestrians(
+        scene.ego.start_m + np.array([p.ahead_m for p in placed], float),
+        sign * (edge + offset),
+        np.zeros(n),
+        crossing,
+        np.array([p.height_m for p in placed], float),
+        crossing != 0,
+        rng.uniform(0, 2 * np.pi, n),
+        placement,
+        SKIN_COLORS[rng.integers(0, len(SKIN_COLORS), n)],
+        SHIRT_COLORS[rng.integers(0, len(SHIRT_COLORS), n)],
+        TROUSER_COLORS[rng.integers(0, len(TROUSER_COLORS), n)],
+    )
 
 
 def _incident_people(scene: Scene, road: Road, inc, rng: np.random.Generator) -> Pedestrians:
