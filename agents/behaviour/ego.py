@@ -197,7 +197,7 @@ class EgoAgent(AgentBehaviour):
             action["decide"] = 1  # releases the previous helpers
             return
         problem = self._selection_problem(obs, names)
-        result = select(problem, self.policy.solver, rng=self.rng)
+        result = self.select_helpers(problem)
         chosen = [names[i] for i in result.selected]
         step.selection = result
         step.scores = {
@@ -217,6 +217,12 @@ class EgoAgent(AgentBehaviour):
             action["select"][i] = 1
             action["rbs"][i] = int(w)
             action["power_dbm"][i] = float(p)
+
+    def select_helpers(self, problem: SelectionProblem) -> SelectionResult:
+        """Choose among the volunteers that answered (``problem``'s helpers, in agent order):
+        the scene's policy solver. Override it for a new selection policy (docs/TESTING.md);
+        ``agents.selection.solve.as_result`` wraps a mask or indices in a result."""
+        return select(problem, self.policy.solver, rng=self.rng)
 
     def _selection_problem(self, obs: dict[str, Any], names: list[str]) -> SelectionProblem:
         cam, cp = self.scene.camera, self.scene.cp

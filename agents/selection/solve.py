@@ -163,6 +163,52 @@ def solve(
     )
 
 
+def as_result(
+    problem: SelectionProblem,
+    selected: Any,
+    solver: str = "custom",
+    *,
+    status: str = "feasible",
+    iterations: int = 0,
+    time_s: float = 0.0,
+) -> SelectionResult:
+    """A ``SelectionResult`` for a selection made elsewhere (a boolean mask (N,) or helper
+    indices), with the problem's objective at it; for policies outside ``solve``.
+
+    Raises:
+        SelectionError: not a mask or distinct indices of the problem, or infeasible.
+    """
+    arr = np.asarray(selected)
+    if arr.dtype == bool:
+        mask = arr
+    else:
+        idx = arr.astype(np.int64).reshape(-1)
+        if (idx < 0).any() or (idx >= problem.n).any() or np.unique(idx).size != idx.size:
+            raise SelectionError(f"selected: {idx.tolist()} must be distinct indices < {problem.n}")
+        mask = np.zeros(problem.n, bool)
+        mask[idx] = True
+    if not problem.is_feasible(mask):
+        raise SelectionError(
+            f"selected: {int(mask.sum())} helpers; allowed sizes {list(problem.sizes())}"
+        )
+    coverage = problem.objective == "coverage"
+    return SelectionResult(
+        tuple(int(i) for i in np.flatnonzero(mask)),
+        mask,
+        evaluate(problem, mask),
+        None,
+        None,
+        status,
+        iterations,
+        time_s,
+        solver,
+        problem.objective,
+        "max" if coverage else "min",
+        "interval",
+        True,
+    )
+
+
 def _dispatch(p: SelectionProblem, solver: str, rng: np.random.Generator | None):
     simple = {
         "proximity": baselines.proximity,

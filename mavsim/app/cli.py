@@ -30,6 +30,7 @@ from mavsim.app.bench.episode import bench_episode_command
 from mavsim.app.bench.render import bench_app
 from mavsim.app.bench.selection import bench_selection_command
 from mavsim.app.bench.sweep import bench_sweep_command
+from mavsim.app.bench.testing import bench_testing_command
 from mavsim.app.bench.transport import bench_transport_command
 from mavsim.app.commands.allocate import allocate_command
 from mavsim.app.commands.channel import channel_command
@@ -247,6 +248,7 @@ bench_app.command("selection")(bench_selection_command)
 app.command("sweep")(sweep_command)
 bench_app.command("cli")(bench_cli_command)
 bench_app.command("sweep")(bench_sweep_command)
+bench_app.command("testing")(bench_testing_command)
 
 
 # ---------------------------------------------------------------------------------------------

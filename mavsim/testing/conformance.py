@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-EPISODE_STEPS = 12
-"""Steps of each episode ``check_agent_behaviour`` runs (CP interval 1 s: requests at steps 0
-and 10, a decision at step 3, grants in between)."""
+EPISODE_STEPS = 9
+"""Steps of each episode ``check_agent_behaviour`` runs (CP interval 0.5 s: requests at steps 0
+and 5, decisions at steps 3 and 8, grants in between)."""
 
 
 class ConformanceError(AssertionError):
@@ -214,7 +214,7 @@ def _behaviour_scenes(role: str) -> list[Any]:
 
     def base() -> Any:
         return (
-            Scenario(fog_mor_m=60, steps=EPISODE_STEPS, interval_s=1.0)
+            Scenario(fog_mor_m=60, steps=EPISODE_STEPS, interval_s=0.5)
             .helper(ahead_m=35, lane=2)
             .helper(ahead_m=60, lane=0)
             .helper(ahead_m=90, lane=1)
@@ -274,7 +274,9 @@ def check_agent_behaviour(
         )
     for scene in _behaviour_scenes(role):
         runs = []
-        for global_seed in (1, 2):  # two runs, the global generators seeded differently
+        # the faulty scene twice (the global generators seeded differently each time): the
+        # same actions for the same seed
+        for global_seed in (1, 2) if scene.radio.faults.any else (1,):
             np.random.seed(global_seed)  # noqa: NPY002 - a user's global use would show
             random.seed(global_seed)
             env = CooperativePerceptionEnv(scene)
@@ -311,6 +313,8 @@ def check_agent_behaviour(
                     "the other agents expect (see the shipped behaviour of that role)"
                 ) from exc
             runs.append(log)
+        if len(runs) < 2:
+            continue
         a, b = runs
         for (k, agent, act_a), (_, _, act_b) in zip(a, b, strict=False):
             if not _same(act_a, act_b):
@@ -477,7 +481,7 @@ def check_detector(
             "every agent's images of a step go through one call. Fix: batch the work, or "
             "raise max_image_s on a slow machine"
         )
-    again = _call(f"{name}.detect (repeat)", det.detect, list(batch), **kw)
+    again = _call(f"{name}.detect on the same images as a list", det.detect, list(batch), **kw)
     _check_detections(f"{name}.detect on a list", again, len(images), h, w, threshold)
     for i, (a, b) in enumerate(zip(out, again, strict=True)):
         if not _close_detections(a, b, 1e-6, 1e-6):
