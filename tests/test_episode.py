@@ -15,8 +15,7 @@ from mavsim.app.episode import Episode
 from mavsim.env import make_aec_env, make_env
 from mavsim.recorder import Recorder, read_recording, verify_rrd
 from mavsim.scene import load_scene
-from transport.bus.inprocess import InProcessBus
-from transport.bus.keys import key_matches
+from mavsim.testing import apply_faults, dead_radio
 
 # a 3-interval episode: T = 1 s = 10 steps, decisions at steps 3, 13, 23
 SHORT = {"episode.steps": 30, "cp.interval_s": 1.0}
@@ -51,8 +50,8 @@ class Trace:
             self.decisions.append(k)
 
 
-def _run(overrides: dict[str, Any], detector, bus_factory=None, recorder=None):
-    scene = load_scene("foggy_highway", {**SHORT, **overrides})
+def _run(overrides: dict[str, Any], detector, bus_factory=None, recorder=None, faults=()):
+    scene = apply_faults(load_scene("foggy_highway", {**SHORT, **overrides}), *faults)
     trace = Trace()
     grants: list[dict[str, tuple[float, int]]] = []
     episode = Episode(scene, recorder=recorder, bus_factory=bus_factory, detector=detector)
@@ -159,15 +158,9 @@ def test_a_helper_whose_messages_are_all_lost_contributes_nothing(detector):
     victim = base.summary["helpers_used"][0]
     index = int(victim.rsplit("_", 1)[1])
 
-    class LosingBus(InProcessBus):
-        """Loses everything the victim transmits (its radio is dead)."""
-
-        def publish(self, key: str, payload: bytes) -> None:
-            if key_matches(f"mavsim/*/{victim}/**", key):
-                return
-            super().publish(key, payload)
-
-    result, trace = _run({"seed": 1}, detector, bus_factory=LosingBus)
+    # the victim's radio is dead (mavsim.testing's fault, decided by the real radio)
+    result, trace = _run({"seed": 1}, detector, faults=[dead_radio(victim)])
+    assert result.summary["lost_messages_by_cause"].get("dead_radio", 0) > 0
     assert all(victim not in r for r in trace.received)
     assert all(index not in s for s in trace.fused_sources)
     assert all(victim not in s["volunteers"] for s in result.summary["selections"])

@@ -170,3 +170,13 @@ def test_faults_naming_unknown_agents_are_clear_errors(three, dead_radio) -> Non
 
     with pytest.raises(SceneError, match=r"'vehicle_5' is not an agent; allowed: \*, ego"):
         dead_radio("vehicle_5")(three.build())
+
+
+def test_the_docs_example_is_the_shipped_test_file() -> None:
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "TESTING.md").read_text(encoding="utf-8")
+    marker = "<!-- example: tests/test_testing_example.py -->\n```python\n"
+    block = doc.split(marker, 1)[1].split("```\n", 1)[0]
+    assert block == (root / "tests" / "test_testing_example.py").read_text(encoding="utf-8")
