@@ -635,10 +635,17 @@ def test_global_rng_pattern_self_check():
     assert global_rng_uses(ok) == []
 
 
+# mavsim.testing's conformance checks read and seed the global generators to catch parts that
+# use them: the one module allowed to name them
+RNG_WATCHERS = {"mavsim/testing/conformance.py"}
+
+
 def test_no_global_rng_in_sources():
     offenders = []
     for pkg in ("mavsim", "agents", "transport"):
         for path in sorted((REPO / pkg).rglob("*.py")):
+            if path.relative_to(REPO).as_posix() in RNG_WATCHERS:
+                continue
             offenders += [
                 f"{path.relative_to(REPO)}: {u}"
                 for u in global_rng_uses(path.read_text(encoding="utf-8"))
