@@ -20,7 +20,10 @@ def _scene(**sections):
     data = load_scene("foggy_highway").model_dump(mode="json")
     for key, value in sections.items():
         section, _, field = key.partition("__")
-        data[section][field] = value
+        if field:
+            data[section][field] = value
+        else:
+            data[section] = value
     return parse_scene(data, "test")
 
 
@@ -67,6 +70,17 @@ def test_explicit_vehicles_and_pedestrians_are_placed_exactly() -> None:
 def test_bad_placements_are_one_line_errors(placed, message) -> None:
     with pytest.raises(SceneError, match=re.escape(message)):
         _scene(traffic__explicit=placed, cp__volunteers=1, cp__select=1)
+
+
+def test_a_placed_vehicle_must_not_overlap_an_incident() -> None:
+    expected = "incidents.0 (stopped vehicle 1) (lane 2, ahead_m 107.0) overlaps traffic.explicit.1"
+    with pytest.raises(SceneError, match=re.escape(expected)):
+        _scene(
+            traffic__explicit=[{"ahead_m": 40.0}, {"ahead_m": 108.0, "lane": 2}],
+            incidents=[{"at_m": 100.0, "lane": 2, "vehicles": 2}],
+            cp__volunteers=1,
+            cp__select=1,
+        )
 
 
 def test_fault_agents_must_exist() -> None:

@@ -100,6 +100,7 @@ def _default_types() -> dict[str, VehicleType]:
 VehicleKind = Literal["car", "van", "truck"]
 MAX_EXPLICIT = 64  # hand-placed vehicles or pedestrians in one scene
 PLACEMENT_GAP_M = 1.0  # free road required between two hand-placed vehicles of one lane
+INCIDENT_SPACING_M = 7.0  # centre spacing of the stopped vehicles of one incident
 
 
 class PlacedVehicle(_Section):
@@ -665,8 +666,15 @@ class Scene(_Section):
                     f"lie in [0, road.length_m = {length})"
                 )
             rows.append((where, v.ahead_m, v.lane, v.type))
+        stopped_type = "car" if "car" in self.traffic.types else next(iter(self.traffic.types))
+        for k, inc in enumerate(self.incidents):
+            for j in range(inc.vehicles):
+                at = inc.at_m + INCIDENT_SPACING_M * j
+                rows.append((f"incidents.{k} (stopped vehicle {j})", at, inc.lane, stopped_type))
         for i, (name_a, s_a, lane_a, type_a) in enumerate(rows):
             for name_b, s_b, lane_b, type_b in rows[i + 1 :]:
+                if not (name_a.startswith("traffic") or name_b.startswith("traffic")):
+                    continue  # the ego and the incidents as every scene places them
                 need = 0.5 * (
                     self.traffic.types[type_a].length_m + self.traffic.types[type_b].length_m
                 )

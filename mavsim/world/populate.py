@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from mavsim.errors import UserError
-from mavsim.scene.schema import Scene
+from mavsim.scene.schema import INCIDENT_SPACING_M, Scene
 from mavsim.world.entities import PLACEMENTS, VEHICLE_KINDS, Pedestrians, Roadside, Vehicles
 from mavsim.world.road import Road
 from mavsim.world.traffic import sample_ppp_positions, sample_speeds_mps
@@ -52,7 +52,6 @@ TROUSER_COLORS = np.array(
     dtype=np.uint8,
 )
 MAX_EXTEND_STEPS = 200
-INCIDENT_SPACING_M = 7.0  # centre spacing of the stopped vehicles of one incident
 INCIDENT_CLEARANCE_M = 40.0  # no moving traffic this close to a stopped incident vehicle at t = 0
 EGO_CLEARANCE_M = 8.0  # free road between the ego's half length and the next vehicle's centre
 
