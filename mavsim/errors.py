@@ -3,3 +3,8 @@
 
 class UserError(ValueError):
     """Bad input from the user (a scene, an option, a file); the message says what and why."""
+
+
+class RunFailed(RuntimeError):
+    """A run that cannot go on without changing its result (a stalled worker); exit code 1
+    with this one line, never a silently different answer."""

@@ -70,8 +70,8 @@ def test_fast_model_is_deterministic_and_scene_nameable(fast: TinyCenterNetFastD
     a, b = fast.detect(imgs), fast.detect(imgs)
     assert all(np.array_equal(x.boxes_xyxy_px, y.boxes_xyxy_px) for x, y in zip(a, b, strict=True))
     assert sum(len(d.scores) for d in a) > 0
-    for name in ("TinyCenterNetFastDetector", "TinyCenterNetBalancedDetector"):
-        cls = load_class(f"agents.perception.centernet:{name}", "detector")
+    for name in ("tiny_centernet_fast", "tiny_centernet_balanced"):
+        cls = load_class(name, "detector")
         assert issubclass(cls, TinyCenterNetDetector)
 
 

@@ -7,16 +7,20 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 
+import msgpack
 import pytest
 import zenoh
 
 from mavsim.app.distributed import keys
-from mavsim.app.distributed.run import run_distributed
+from mavsim.app.distributed.run import check_listen, run_distributed, write_secret_file
+from mavsim.app.distributed.wire import WireError, decode_observations, encode_reply
 from mavsim.app.episode import Episode
-from mavsim.errors import UserError
+from mavsim.errors import RunFailed, UserError
 from mavsim.recorder import read_recording, verify_rrd
 from mavsim.scene import load_scene
+from transport.seal import SECRET_ENV, Sealer, new_secret
 
 # T = 1 s (10 steps): decisions at steps 3, 13; a short episode crosses one re-selection
 SHORT = {"episode.steps": 16, "cp.interval_s": 1.0, "seed": 1}
@@ -102,27 +106,161 @@ def test_a_worker_that_never_starts_is_a_clear_error():
         run_distributed(_scene(), record_path=None, workers=0, run_id="t-none", start_timeout_s=2)
 
 
-def test_malformed_bytes_are_counted_and_ignored(in_process_summary):
+def test_rogue_peer_can_neither_forge_end_kill_nor_read(in_process_summary):
+    """Issue 29 finding 1, performed: a local peer that knows the run id and the port (from
+    ps and ss) forges replies for the ego's worker (on its own key and on the real one), ends
+    the run, sends the workers bundles that used to kill them, asks for the scene and listens
+    to every frame. The run goes on to the in-process summary; the peer read nothing."""
+    secret = new_secret()
     sent: list[int] = []
+    heard: list[tuple[str, bytes]] = []
+    answers: list[object] = []
+    argv: list[str] = []
+    mine: set[bytes] = set()
+
+    rogue: dict = {}
 
     def observer(k, procs, endpoint, run):
+        if k == 0:
+            argv.extend(" ".join(map(str, p.args)) for p in procs)
+        if k == 5:  # the peer listened to steps 3-5
+            rogue.pop("sub").undeclare()
+            rogue.pop("session").close()
         if k != 2:
             return
         conf = keys.zenoh_config(listen=[], connect=[endpoint])
-        with zenoh.open(conf) as s:
-            for key in (keys.act_key(run, "w0"), keys.obs_key(run, "w0"), keys.ctl_key(run) + "x"):
-                s.put(key, b"\x93\x00garbage" * 10)
-            s.put(keys.act_key(run, "w0"), b"\xde\xad\xbe\xef")
-            list(s.get(keys.scene_key(run), payload=b"not json", timeout=2.0))
-            sent.append(k)
+        s = rogue["session"] = zenoh.open(conf)
+        rogue["sub"] = s.declare_subscriber(
+            f"mavsim/{run}/**", lambda m: heard.append((str(m.key_expr), m.payload.to_bytes()))
+        )
+        forged = encode_reply(k + 1, "w0", {}, {}, None, 0.0, 0)
+        mine.add(forged)
+        wrong = Sealer(new_secret())
+        for key in (keys.act_key(run, "rogue"), keys.act_key(run, "w0")):
+            s.put(key, forged)  # unsealed
+            bad = wrong.seal(key, forged)  # sealed with another secret
+            mine.add(bad)
+            s.put(key, bad)
+        s.put(keys.ctl_key(run), b"end")
+        bad_end = wrong.seal(keys.ctl_key(run), b"end")
+        mine.add(bad_end)
+        s.put(keys.ctl_key(run), bad_end)
+        # bundles that killed workers: an inbox of None, a shape whose np.prod wraps to 0
+        none_inbox = msgpack.packb(
+            {
+                "v": 1,
+                "kind": "obs",
+                "step": k + 1,
+                "agents": {"ego": {"obs": {}, "inbox": [None], "t_s": 0.1}},
+            },
+            use_bin_type=True,
+        )
+        wrap = msgpack.packb(
+            {
+                "v": 1,
+                "kind": "obs",
+                "step": k + 1,
+                "agents": {
+                    "vehicle_2": {
+                        "obs": {"state": {"d": "f4", "s": [2**20] * 4, "b": b""}},
+                        "inbox": [],
+                        "t_s": 0.1,
+                    }
+                },
+            },
+            use_bin_type=True,
+        )
+        mine.update((none_inbox, wrap, b"end", b"\x93\x00garbage" * 10))
+        s.put(keys.obs_key(run, "w0"), none_inbox)
+        s.put(keys.obs_key(run, "w1"), wrap)
+        s.put(keys.obs_key(run, "w1"), b"\x93\x00garbage" * 10)
+        for reply in s.get(keys.scene_key(run, "w0"), payload=b"{}", timeout=2.0):
+            answers.append(reply)
+        sent.append(k)
 
-    out = run_distributed(_scene(), record_path=None, workers=2, run_id="t-junk", observer=observer)
+    out = run_distributed(
+        _scene(), record_path=None, workers=2, run_id="t-rogue", observer=observer, secret=secret
+    )
     assert sent == [2]
-    assert out.diagnostics["malformed_messages"] >= 3
+    assert out.diagnostics["malformed_messages"] >= 5
+    assert out.diagnostics["dead_workers"] == {}
     assert json.dumps(out.result.summary, sort_keys=True) == json.dumps(
         in_process_summary, sort_keys=True
     )
-    assert _no_workers_left("t-junk")
+    assert answers == []  # no scene for a peer without the secret
+    assert argv and not any(secret.hex() in a for a in argv)  # never on a command line
+    heard = [(key, p) for key, p in heard if p not in mine]
+    assert [key for key, _ in heard if "/obs/" in key], "the peer heard no bundle at all"
+    for _key, payload in heard:
+        with pytest.raises(WireError):
+            decode_observations(payload, {})
+        assert payload.startswith(b"MVS1")  # sealed: ciphertext, no msgpack map in clear
+    assert _no_workers_left("t-rogue")
+
+
+def test_listen_beyond_loopback_needs_tls_or_insecure():
+    with pytest.raises(UserError, match="--insecure"):
+        run_distributed(_scene(), record_path=None, workers=1, listen="tcp/0.0.0.0:7447")
+    with pytest.raises(UserError, match="tls"):
+        run_distributed(_scene(), record_path=None, workers=1, listen="tcp/10.1.2.3:7447")
+    check_listen("tcp/127.0.0.1:7447", None, False)
+    check_listen("tcp/[::1]:7447", None, False)
+    check_listen("tcp/0.0.0.0:7447", None, True)
+    check_listen("tls/0.0.0.0:7447", "examples/zenoh-tls-env.json5", False)
+
+
+def test_a_stopped_worker_under_cpu_hogs_still_gives_the_in_process_summary(in_process_summary):
+    """Issue 29 finding 2: with the cores busy (three busy-loop processes) and a worker
+    stopped (SIGSTOP) for 3 s, well past the 1 s step deadline of this run (10 s by default),
+    lockstep waits for it: the summary is the in-process one byte for byte."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(3)]
+    stopped: list[int] = []
+
+    def observer(k, procs, endpoint, run):
+        if k == 4:
+            pid = procs[1].pid
+            os.kill(pid, signal.SIGSTOP)
+            threading.Timer(3.0, os.kill, (pid, signal.SIGCONT)).start()
+            stopped.append(k)
+
+    try:
+        out = run_distributed(
+            _scene(),
+            record_path=None,
+            workers=2,
+            run_id="t-slow",
+            observer=observer,
+            step_deadline_s=1.0,
+        )
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(timeout=10)
+    assert stopped == [4]
+    assert 5 in out.diagnostics["late_steps"].get("w1", []), out.diagnostics["late_steps"]
+    assert out.diagnostics["dead_workers"] == {}
+    assert json.dumps(out.result.summary, indent=2) == json.dumps(in_process_summary, indent=2)
+
+
+def test_a_stall_past_the_limit_fails_loudly():
+    stopped: list[int] = []
+
+    def observer(k, procs, endpoint, run):
+        if k == 1 and not stopped:
+            os.kill(procs[0].pid, signal.SIGSTOP)
+            threading.Timer(6.0, os.kill, (procs[0].pid, signal.SIGCONT)).start()
+            stopped.append(k)
+
+    with pytest.raises(RunFailed, match="stall limit of 2 s"):
+        run_distributed(
+            _scene(**{"episode.steps": 4}),
+            record_path=None,
+            workers=1,
+            run_id="t-stall",
+            observer=observer,
+            step_deadline_s=0.5,
+            stall_limit_s=2.0,
+        )
 
 
 def test_cli_distributed_run_and_bad_worker_count(tmp_path):
@@ -169,9 +307,11 @@ def test_env_radio_on_a_zenoh_bus_gives_the_in_process_summary(in_process_summar
 
 
 def test_workers_started_by_hand_serve_the_run(in_process_summary):
-    import threading
-
     from mavsim.app.distributed.coordinator import free_loopback_port
+
+    secret = new_secret()
+    secret_file = write_secret_file(secret)
+    assert (secret_file.stat().st_mode & 0o777) == 0o600
 
     port = free_loopback_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -180,7 +320,12 @@ def test_workers_started_by_hand_serve_the_run(in_process_summary):
     def env_side():
         try:
             out["r"] = run_distributed(
-                _scene(), record_path=None, workers=0, listen=endpoint, run_id="t-hand"
+                _scene(),
+                record_path=None,
+                workers=0,
+                listen=endpoint,
+                run_id="t-hand",
+                secret=secret,
             )
         except Exception as exc:  # surfaced by the assertion below
             out["error"] = exc
@@ -204,8 +349,11 @@ def test_workers_started_by_hand_serve_the_run(in_process_summary):
                 "--worker-id",
                 f"hand{i}",
                 "--quiet",
+                # one worker reads the secret file, the other its environment
+                *(["--secret-file", str(secret_file)] if i == 0 else []),
             ],
-            env={**os.environ, "OMP_NUM_THREADS": "1"},
+            env={**os.environ, "OMP_NUM_THREADS": "1"}
+            | ({SECRET_ENV: secret.hex()} if i == 1 else {}),
         )
         for i, part in enumerate((agents[:6], agents[6:]))
     ]

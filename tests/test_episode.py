@@ -259,7 +259,7 @@ def test_bench_episode_takes_a_scene_override(capsys) -> None:
     (a short episode); a bad override is a one-line error."""
     from mavsim.app import cli
 
-    fast = "agents.perception.centernet:TinyCenterNetFastDetector"
+    fast = "tiny_centernet_fast"
     args = ["bench", "episode", "--steps", "3", "--repeats", "1", "--json"]
     with pytest.raises(SystemExit) as exc:
         cli.main([*args, "--set", f"episode.agents.detector={fast}"])

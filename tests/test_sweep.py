@@ -17,8 +17,8 @@ from mavsim.errors import UserError
 
 SCENE = "clear_highway"
 STEPS = 2
-BAD_DETECTOR = "agents.perception.nothere:Nope"
-GOOD_DETECTOR = "agents.perception.centernet:TinyCenterNetDetector"
+BAD_DETECTOR = "nothere"  # a valid name that nothing registered
+GOOD_DETECTOR = "tiny_centernet"
 
 
 def test_seed_and_axis_parsing():

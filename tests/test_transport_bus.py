@@ -177,3 +177,37 @@ def test_drops_across_processes_equal_the_local_prediction():
     assert got == expected and 0 < len(expected) < 400
     assert [d.seq for d in link.drops] == [i for i in range(400) if causes[i] != DELIVERED]
     assert all(d.cause == causes[d.seq] for d in link.drops)
+
+
+def test_sealed_zenoh_bus_rejects_and_hides_from_a_peer_without_the_secret():
+    """Issue 29 finding 1 (episode.transport: zenoh): a peer on the bus's port forged packets
+    'from ego' that the env accepted. With the bus sealed, a peer without the secret neither
+    publishes anything a subscriber accepts nor reads what the bus carries."""
+    from transport.seal import new_secret
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    secret = new_secret()
+    got: list[bytes] = []
+    heard: list[bytes] = []
+    with (
+        ZenohBus(ZenohBusConfig(listen=(endpoint,)), secret=secret) as env_bus,
+        ZenohBus(ZenohBusConfig(listen=(), connect=(endpoint,))) as rogue,
+    ):
+        env_bus.subscribe("mavsim/r/*/t", lambda _k, p: got.append(p))
+        rogue.subscribe("mavsim/r/*/t", lambda _k, p: heard.append(p))
+        deadline = time.monotonic() + 10
+        while not (got and heard) and time.monotonic() < deadline:  # subscriptions propagate
+            env_bus.publish("mavsim/r/ego/t", b"probe")
+            time.sleep(0.05)
+        assert got and heard
+        got.clear()
+        heard.clear()
+        rejected = env_bus.rejected
+        for i in range(5):
+            rogue.publish("mavsim/r/ego/t", f"forged {i}".encode())
+            env_bus.publish("mavsim/r/ego/t", f"genuine {i}".encode())
+        time.sleep(1.0)
+    assert got == [f"genuine {i}".encode() for i in range(5)]  # its own, never the forged
+    assert env_bus.rejected - rejected == 5
+    sealed = [p for p in heard if not p.startswith(b"forged")]
+    assert len(sealed) == 5 and all(b"genuine" not in p for p in sealed)

@@ -108,3 +108,75 @@ def test_well_formed_msgpack_of_the_wrong_shape_is_a_wire_error(env_step, obj):
                 decode(data, spaces)
             except WireError:
                 pass
+
+
+def _paths(obj, prefix=()):
+    """Every path into a nested dict / list (the leaves and the containers)."""
+    yield prefix
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _paths(v, (*prefix, i))
+
+
+def _replace(obj, path, value):
+    if not path:
+        return value
+    head, rest = path[0], path[1:]
+    if isinstance(obj, dict):
+        return {**obj, head: _replace(obj[head], rest, value)}
+    out = list(obj)
+    out[head] = _replace(out[head], rest, value)
+    return out
+
+
+JUNK = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**70), 2**70)
+    | st.floats()
+    | st.text(max_size=8)
+    | st.binary(max_size=32)
+    | st.lists(st.integers(-(2**64), 2**64), max_size=5)
+    | st.just({"d": "f4", "s": [2**20] * 4, "b": b""})
+    | st.just([None])
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.data())
+def test_a_genuine_bundle_with_any_part_replaced_is_decoded_or_a_wire_error(env_step, data):
+    """Issue 29 finding 7: seven inputs made the decoders raise ValueError or TypeError (an
+    inbox of None killed the ego's worker, a shape of [2**20] * 4 overflowed np.prod to 0 and
+    killed a helper's). Any part of a real bundle or reply replaced by junk: WireError or a
+    valid decode, nothing else."""
+    obs, infos, spaces_o, spaces_a, acts = env_step
+    dets = {a: [] for a in acts}
+    genuine = (
+        (encode_observations(0, obs, infos, ["ego", "vehicle_1"]), decode_observations, spaces_o),
+        (encode_reply(0, "w0", acts, dets, None, 0.1, 0), decode_reply, spaces_a),
+    )
+    for raw, decode, spaces in genuine:
+        tree = msgpack.unpackb(raw, raw=False)
+        paths = list(_paths(tree))
+        path = data.draw(st.sampled_from(paths))
+        forged = _replace(tree, path, data.draw(JUNK))
+        try:
+            blob = msgpack.packb(forged, use_bin_type=True)
+        except (OverflowError, TypeError, ValueError):
+            continue  # not representable in msgpack: cannot arrive
+        try:
+            decode(blob, spaces)
+        except WireError:
+            pass
+
+
+def test_the_two_bundles_that_killed_workers_are_wire_errors(env_step):
+    _obs, _infos, spaces_o, _sa, _acts = env_step
+    none_inbox = {"v": 1, "kind": "obs", "step": 1, "agents": {"ego": {"obs": {}, "inbox": [None]}}}
+    with pytest.raises(WireError):
+        decode_observations(msgpack.packb(none_inbox, use_bin_type=True), spaces_o)
+    with pytest.raises(WireError, match="do not fill"):
+        unpack_array({"d": "f4", "s": [2**20] * 4, "b": b""}, "state")

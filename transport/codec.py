@@ -76,6 +76,8 @@ def _no_ext(code: int, data: bytes) -> Any:
 
 def decode(data: bytes | bytearray | memoryview) -> Message:
     """Decode bytes from anywhere; only ``DecodeError`` escapes, never code execution."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise DecodeError("malformed", f"not bytes: {type(data).__name__}")
     raw = bytes(data)
     if len(raw) > MAX_MESSAGE_BYTES:
         raise DecodeError("oversized", f"{len(raw)} bytes > {MAX_MESSAGE_BYTES}")

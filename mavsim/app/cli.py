@@ -47,7 +47,7 @@ from mavsim.app.distributed.cli import agent_command
 from mavsim.app.reproduce import reproduce_command
 from mavsim.app.runner import run_command
 from mavsim.app.sweep.command import sweep_command
-from mavsim.errors import UserError
+from mavsim.errors import RunFailed, UserError
 from mavsim.scene.files import SceneError, resolve_scene_path, shipped_scenes, shipped_scenes_dir
 from mavsim.scene.names import DEFAULT_SCENE
 
@@ -352,6 +352,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         if _debug():
             raise
         _fail(f"{ERROR_PREFIX}{exc}", EXIT_USER_ERROR)
+    except RunFailed as exc:
+        if _debug():
+            raise
+        _fail(f"mavsim: run failed: {exc}", EXIT_INTERNAL_ERROR)
     except Exception as exc:
         if _debug():
             raise

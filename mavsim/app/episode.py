@@ -50,6 +50,8 @@ class EpisodeResult:
     timing_s: dict[str, float] = field(default_factory=dict)
     """Seconds by phase: detect, agents (behaviours, fusion, optimisers), env (radio and
     rendering), metrics, record."""
+    steps_done: int = 0
+    """Steps played: ``scene.episode.steps`` unless ``should_stop`` cut the episode short."""
 
 
 @dataclass
@@ -98,11 +100,14 @@ class Episode:
         progress: Callable[[int], None] | None = None,
         observer: Callable[[int, CooperativePerceptionEnv, dict[str, Any], Any], None]
         | None = None,
+        should_stop: Callable[[], bool] | None = None,
     ) -> EpisodeResult:
         """Run the episode. ``progress(k)`` is called after each step; ``observer(k, env,
         actions, ego_step)`` right after ``env.step`` (``env.last_log`` holds the step's radio
         log) for tests and tools. The summary holds no timing, so equal seeds give equal
-        summaries; timing is in ``EpisodeResult.wall_s``."""
+        summaries; timing is in ``EpisodeResult.wall_s``. ``should_stop()`` is asked before
+        each step: True ends the episode there (a signal), and the summary covers the steps
+        played (``EpisodeResult.steps_done``)."""
         t0 = time.perf_counter()
         self.timing = dict.fromkeys(PHASES, 0.0)
         obs, infos = self._start()
@@ -110,7 +115,10 @@ class Episode:
         dispatch = getattr(self.host, "dispatch", None)
         pending: PlayedStep | None = None
         images = 0
+        steps_done = 0
         for k in range(self.scene.episode.steps):
+            if should_stop is not None and should_stop():
+                break
             seen = self._observe()
             if dispatch is not None:
                 dispatch(self.env, obs, infos)  # the agents start thinking elsewhere...
@@ -123,6 +131,7 @@ class Episode:
             if observer is not None:
                 observer(k, self.env, thought.actions, thought.ego)
             pending = PlayedStep(k, thought, seen.truth, seen.ego_pose, frames, log, seen.ranges)
+            steps_done = k + 1
             if progress is not None:
                 progress(k)
         if pending is not None:
@@ -131,7 +140,8 @@ class Episode:
         self.env.close()
         summary = score.summary(counts, self.host.lost)
         timing = dict(self.timing, images_detected=float(images))
-        return EpisodeResult(summary, None, time.perf_counter() - t0, score.per_step, timing)
+        wall_s = time.perf_counter() - t0
+        return EpisodeResult(summary, None, wall_s, score.per_step, timing, steps_done)
 
     # ---- the named steps -----------------------------------------------------------------
     def _start(self) -> tuple[dict[str, Any], dict[str, Any]]:

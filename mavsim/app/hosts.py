@@ -13,28 +13,20 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from mavsim.errors import UserError
+from mavsim.app import registry
 from mavsim.scene.schema import Scene
 from mavsim.seeding import seed_streams
 
 EGO = "ego"
 
 
-def load_class(path: str, what: str) -> type:
-    """``package.module:Class`` -> the class; one-line UserError otherwise."""
-    import importlib
-
-    mod_name, sep, cls_name = path.partition(":")
-    if not sep or not mod_name or not cls_name:
-        raise UserError(f"{what}: {path!r} must be an import path 'package.module:Class'")
-    try:
-        module = importlib.import_module(mod_name)
-    except ImportError as exc:
-        raise UserError(f"{what}: cannot import {mod_name!r} ({exc})") from None
-    cls = getattr(module, cls_name, None)
-    if not isinstance(cls, type):
-        raise UserError(f"{what}: {mod_name!r} has no class {cls_name!r}")
-    return cls
+def load_class(name: str, what: str, group: str | None = None) -> type:
+    """A registered name (``ego``, ``tiny_centernet``) -> its class, through the entry points
+    of ``group`` (default: ``mavsim.detectors`` when ``what`` names a detector, else
+    ``mavsim.agents``); a one-line UserError listing the registered names otherwise."""
+    if group is None:
+        group = registry.DETECTORS if "detector" in what else registry.AGENTS
+    return registry.load_registered(group, name, what)
 
 
 def make_behaviours(scene: Scene, agents: list[str], all_agents: list[str]) -> dict[str, Any]:

@@ -287,7 +287,8 @@ class EpisodeScore:
         """The summary JSON's blocks (no timing, so equal seeds give equal summaries)."""
         scene = self.scene
         dt = scene.cp.dt_s
-        duration_s = scene.episode.steps * dt
+        played = len(self.per_step)  # scene.episode.steps, unless a signal cut the episode
+        duration_s = played * dt
         received = counts.get("packets_received", 0)
         vr_ego, vr_coop = self.vr_ego, self.vr_coop
         return {
@@ -297,7 +298,7 @@ class EpisodeScore:
             "share": scene.episode.share,
             "fusion": scene.episode.fusion,
             "fog_mor_m": scene.weather.fog_mor_m,
-            "steps": scene.episode.steps,
+            "steps": played,
             "dt_s": dt,
             "roi_ahead_m": list(scene.episode.roi_ahead_m),
             "ego_only": self.ego_t.summary(),

@@ -264,8 +264,10 @@ class CooperativePerceptionEnv(ParallelEnv):
             return self._bus_factory()
         if self.scene.episode.transport == "zenoh":
             from transport.bus.zenoh_bus import ZenohBus
+            from transport.seal import new_secret
 
-            return ZenohBus()
+            # sealed with a secret of this process: a local peer can neither read nor forge
+            return ZenohBus(secret=new_secret())
         return InProcessBus()
 
     def _link_model(self) -> LinkModel:

@@ -156,10 +156,11 @@ class Recorder:
         enabled: False makes every method a cheap no-op and writes no file.
         jpeg_quality: JPEG quality (0..100) of the camera frames.
         spawn: Also start a local viewer and stream to it (rows are then sent every step).
+        buffer_steps: Steps buffered before the rows are sent and the file is flushed to disk
+            (default ``BUFFER_STEPS``; 1 with ``spawn``); a SIGKILL loses at most this many.
 
     Attributes:
-        buffer_steps: Steps buffered before the rows are sent (``BUFFER_STEPS``; 1 with
-            ``spawn``); a crash loses at most this many steps.
+        buffer_steps: Steps buffered before the rows are sent; a crash loses at most this many.
     """
 
     def __init__(
@@ -171,6 +172,7 @@ class Recorder:
         enabled: bool = True,
         jpeg_quality: int = 80,
         spawn: bool = False,
+        buffer_steps: int | None = None,
     ) -> None:
         self.path = None if path is None else Path(path)
         self.recording_id = recording_id
@@ -180,7 +182,7 @@ class Recorder:
         self._links: set[str] = set()
         self._rows: dict[str, _Rows] = {}
         self._steps_buffered = 0
-        self.buffer_steps = 1 if spawn else BUFFER_STEPS
+        self.buffer_steps = 1 if spawn else max(1, int(buffer_steps or BUFFER_STEPS))
         self._stream: rr.RecordingStream | None = None
         if not self.enabled:
             return
@@ -533,6 +535,7 @@ class Recorder:
                 stream.send_columns(entity, indexes=rows.indexes(), columns=rows.columns())
                 rows.clear()
         self._steps_buffered = 0
+        stream.flush()  # on disk now: a killed process keeps every step sent so far
 
     # -----------------------------------------------------------------------------------------
     # lifecycle

@@ -262,6 +262,8 @@ def _parse_yaml(text: str, source: str) -> Any:
         raise SceneError(f"{source}: {_yaml_message(exc)}") from None
     except RecursionError:
         raise SceneError(f"{source}: not valid YAML: nested too deeply for a scene") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise SceneError(f"{source}: not accepted YAML: {str(exc).split(';')[0]}") from None
 
 
 def load_scene(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scene:

@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from mavsim.scene.budget import check_world_size
 from mavsim.scene.names import POLICIES
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -353,9 +354,13 @@ class Camera(_Section):
 
     width_px: int = Field(320, ge=16, le=4096, description="Image width in px. Default 320.")
     height_px: int = Field(192, ge=16, le=4096, description="Image height in px. Default 192.")
-    focal_length_mm: PositiveFloat = Field(3.6, description="Focal length r in mm. Default 3.6.")
-    pixel_size_um: PositiveFloat = Field(
+    focal_length_mm: PositiveFloat = Field(
+        3.6, le=1000.0, description="Focal length r in mm. Default 3.6."
+    )
+    pixel_size_um: float = Field(
         13.0,
+        ge=0.1,
+        le=1000.0,
         description="Pixel size u in micrometres (binned sensor). Default 13, which "
         "with r = 3.6 mm gives f = 277 px and a 60 degree horizontal field of view at 320 px.",
     )
@@ -370,11 +375,13 @@ class Camera(_Section):
     )
     blur_object_distance_m: PositiveFloat = Field(
         10.0,
+        le=10_000.0,
         description="z: perpendicular distance from the moving object to the pinhole "
         "used by the blur model, in m. Default 10.",
     )
     blur_start_px: NonNegFloat = Field(
         0.0,
+        le=100_000.0,
         description="Q: start position of the object in the image in px. Default 0.",
     )
     blur_angle_deg: float = Field(
@@ -404,7 +411,11 @@ class CooperativePerception(_Section):
     """The cooperative-perception session."""
 
     volunteers: int = Field(10, ge=1, le=64, description="N volunteers. Default 10.")
-    select: int = Field(3, ge=0, description="M helpers to select. Default 3.")
+    select: int = Field(
+        3,
+        ge=1,
+        description="M helpers to select (at least 1; policy ego-only never asks). Default 3.",
+    )
     interval_s: PositiveFloat = Field(2.0, le=120.0, description="CP interval T in s. Default 2.")
     dt_s: PositiveFloat = Field(0.1, le=10.0, description="Time step dt in s. Default 0.1.")
 
@@ -520,21 +531,35 @@ class Radio(_Section):
         return self
 
 
+def _dbm_to_mw(power_dbm: float) -> float:
+    """transport.units.dbm_to_mw for one float (tested equal): the scene layer stays free of
+    numpy and transport, so ``mavsim scene validate`` starts light."""
+    return 10.0 ** (power_dbm / 10.0)
+
+
+REGISTERED_NAME = r"^[a-z][a-z0-9_]{0,63}$"
+
+
 class AgentClasses(_Section):
-    """The classes that play the agents, by import path ``package.module:Class``."""
+    """The classes that play the agents, by registered name (entry points ``mavsim.agents``
+    and ``mavsim.detectors``; never an import path: a scene file is data, not code)."""
 
     ego: str = Field(
-        "agents.behaviour.ego:EgoAgent", max_length=200, description="The ego's behaviour."
+        "ego",
+        pattern=REGISTERED_NAME,
+        description="The ego's behaviour (registered in mavsim.agents). Default ego.",
     )
     helper: str = Field(
-        "agents.behaviour.helper:HelperAgent",
-        max_length=200,
-        description="Every volunteer's behaviour.",
+        "helper",
+        pattern=REGISTERED_NAME,
+        description="Every volunteer's behaviour (registered in mavsim.agents). Default helper.",
     )
     detector: str = Field(
-        "agents.perception.centernet:TinyCenterNetDetector",
-        max_length=200,
-        description="The detector every agent runs.",
+        "tiny_centernet",
+        pattern=REGISTERED_NAME,
+        description="The detector every agent runs (registered in mavsim.detectors): "
+        "tiny_centernet, tiny_centernet_fast, tiny_centernet_balanced, tiny_centernet_fp32. "
+        "Default tiny_centernet.",
     )
 
 
@@ -601,7 +626,14 @@ class Episode(_Section):
 class Scene(_Section):
     """One experiment."""
 
-    name: str = Field("scene", min_length=1, max_length=100, description="Scene name.")
+    name: str = Field(
+        "scene",
+        min_length=1,
+        max_length=100,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]*$",
+        description="Scene name, also the stem of output files: letters, digits, _ and - "
+        "(starting with a letter or digit).",
+    )
     description: str = Field("", max_length=2000, description="Free text.")
     seed: int = Field(0, ge=0, le=2**63 - 1, description="Master seed. Default 0.")
     road: Road = Field(default_factory=Road)
@@ -643,6 +675,8 @@ class Scene(_Section):
         self._check_explicit_vehicles()
         self._check_explicit_pedestrians()
         self._check_fault_agents()
+        self._feasible_budgets()
+        check_world_size(self)
         return self
 
     def _check_explicit_vehicles(self) -> None:
@@ -725,3 +759,18 @@ class Scene(_Section):
                     f"{where}: {agent!r} is not an agent; allowed: *, ego, vehicle_1 .. "
                     f"vehicle_{n} (cp.volunteers = {n})"
                 )
+
+    def _feasible_budgets(self) -> None:
+        """The ego's power and block budgets must cover M helpers at their minimums."""
+        r, m = self.radio, self.cp.select
+        need_mw = m * _dbm_to_mw(r.p_min_dbm)
+        if r.total_power_mw < need_mw:
+            raise ValueError(
+                f"radio.total_power_mw ({r.total_power_mw:g}) is below cp.select x p_min "
+                f"({m} x {r.p_min_dbm:g} dBm = {need_mw:.6g} mW)"
+            )
+        if r.total_rbs < m * r.min_rbs:
+            raise ValueError(
+                f"radio.total_rbs ({r.total_rbs}) is below cp.select x min_rbs "
+                f"({m} x {r.min_rbs} = {m * r.min_rbs})"
+            )

@@ -11,6 +11,7 @@ from pathlib import Path
 import zenoh
 
 from transport.bus.base import Bus, BusClosedError, Handler, Subscription
+from transport.seal import Sealer, SealError
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:0",)
 """Loopback, ephemeral port: nothing listens beyond this machine unless configured."""
@@ -67,10 +68,17 @@ class _ZenohSubscription(Subscription):
 
 
 class ZenohBus(Bus):
-    """A zenoh session; handlers run on zenoh's threads (``handler_errors`` counts failures)."""
+    """A zenoh session; handlers run on zenoh's threads (``handler_errors`` counts failures).
 
-    def __init__(self, config: ZenohBusConfig | None = None) -> None:
+    With ``secret`` every payload is sealed (``transport.seal``: encrypted and authenticated,
+    bound to its key): a peer without the secret can neither read what the bus carries nor
+    publish anything its subscribers accept (``rejected`` counts what did not open).
+    """
+
+    def __init__(self, config: ZenohBusConfig | None = None, secret: bytes | None = None) -> None:
         self.config = config or ZenohBusConfig()
+        self._sealer = None if secret is None else Sealer(secret)
+        self.rejected = 0
         self._stack = contextlib.ExitStack()
         self._session: zenoh.Session = self._stack.enter_context(zenoh.open(self.config.to_zenoh()))
         self._lock = threading.Lock()
@@ -94,12 +102,19 @@ class ZenohBus(Bus):
             if pub is None:
                 pub = self._session.declare_publisher(key, congestion_control=self._congestion)
                 self._publishers[key] = pub
-        pub.put(payload)
+        pub.put(payload if self._sealer is None else self._sealer.seal(key, payload))
 
     def subscribe(self, pattern: str, handler: Handler) -> Subscription:
         def on_sample(sample: zenoh.Sample) -> None:
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            if self._sealer is not None:
+                try:
+                    payload = self._sealer.open(key, payload)
+                except SealError:
+                    self.rejected += 1
+                    return
             try:
-                handler(str(sample.key_expr), sample.payload.to_bytes())
+                handler(key, payload)
             except Exception:  # a handler bug must not kill zenoh's thread
                 self.handler_errors += 1
 

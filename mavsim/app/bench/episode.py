@@ -112,7 +112,7 @@ def bench_episode_command(
         typer.Option(
             "--set",
             help="Scene override KEY.PATH=VALUE, e.g. episode.agents.detector="
-            "agents.perception.centernet:TinyCenterNetBalancedDetector.",
+            "tiny_centernet_balanced.",
         ),
     ] = None,
     json_: Annotated[bool, typer.Option("--json", help="Print JSON only.")] = False,
@@ -139,8 +139,6 @@ def bench_episode_command(
         "load_average_1min",
     ):
         value = out[key]
-        if key == "detector":  # the class name: the import path does not fit a terminal row
-            value = str(value).rpartition(":")[2] or value
         table.add_row(key, str(value))
     Console().print(table)
     Console().print(

@@ -11,6 +11,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from mavsim.app.commands.limits import (
+    ALLOCATE_MAX_M,
+    DEFAULT_TIME_LIMIT_S,
+    check_size,
+    time_limit,
+)
 from mavsim.app.json_input import read_json_file
 from mavsim.errors import UserError
 
@@ -27,7 +33,9 @@ def load_allocation_instance(path: Path) -> AllocationProblem:
     """Read and validate a JSON instance; every problem is a one-line ``UserError``."""
     from agents.allocation import AllocationError, AllocationProblem
 
-    data = read_json_file(path, MAX_INSTANCE_BYTES)
+    data = read_json_file(
+        path, MAX_INSTANCE_BYTES, string_keys=("objective", "path_loss", "combination", "erf")
+    )
     try:
         return AllocationProblem.from_dict(data)
     except AllocationError as exc:
@@ -45,6 +53,9 @@ def allocate_command(
     solver: Annotated[str, typer.Option(help=f"One of: {', '.join(SOLVER_NAMES)}.")] = "paper",
     seed: Annotated[int, typer.Option(help="Seed of the random and reference solvers.")] = 0,
     json_: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    time_limit_s: Annotated[
+        float, typer.Option(help="Stop with an error after this many seconds.")
+    ] = DEFAULT_TIME_LIMIT_S,
 ) -> None:
     """Split resource blocks and transmit power among the helpers; print the allocation."""
     from agents.allocation import AllocationError, solve
@@ -53,8 +64,10 @@ def allocate_command(
     problem = load_allocation_instance(instance)
     if solver not in SOLVER_NAMES:
         raise UserError(f"--solver {solver!r}: allowed {', '.join(SOLVER_NAMES)}")
+    check_size("M", solver, problem.m, ALLOCATE_MAX_M)
     try:
-        result = solve(problem, solver, rng=rng_for(seed, "policy"))
+        with time_limit(time_limit_s, f"allocate --solver {solver} (M = {problem.m})"):
+            result = solve(problem, solver, rng=rng_for(seed, "policy"))
     except AllocationError as exc:
         raise UserError(str(exc)) from None
     out: dict[str, Any] = result.to_json()

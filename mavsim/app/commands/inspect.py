@@ -24,12 +24,19 @@ MEAN_NOTE = (
 def inspect_command(
     file: Annotated[Path, typer.Argument(metavar="FILE", help="An episode recording (.rrd).")],
     json_: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    allow_truncated: Annotated[
+        bool,
+        typer.Option(
+            "--allow-truncated",
+            help="Read a file without footer (a killed run's) up to its last complete message.",
+        ),
+    ] = False,
 ) -> None:
     """Summarise a recording: its agents, steps, rows per entity and each metric's last value
     and mean of the per-step values (not the pooled figures of mavsim run's table)."""
     from mavsim.recorder.reader import read_recording
 
-    summary = read_recording(file)
+    summary = read_recording(file, allow_truncated=allow_truncated)
     if json_:
         typer.echo(json.dumps(summary.to_dict()))
         return

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from mavsim.app.commands.limits import DEFAULT_TIME_LIMIT_S, SELECT_MAX_N, check_size, time_limit
 from mavsim.app.json_input import read_json_file
 from mavsim.errors import UserError
 from mavsim.scene.names import DEFAULT_SCENE
@@ -39,7 +40,7 @@ def load_instance(path: Path) -> SelectionProblem:
     """Read and validate a JSON instance; every problem is a ``UserError`` naming the file."""
     from agents.selection import SelectionError, SelectionProblem
 
-    data = read_json_file(path, MAX_INSTANCE_BYTES)
+    data = read_json_file(path, MAX_INSTANCE_BYTES, string_keys=("objective", "cardinality"))
     try:
         return SelectionProblem.from_dict(data)
     except SelectionError as exc:
@@ -83,6 +84,9 @@ def select_command(
         "interval"
     ),
     json_: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    time_limit_s: Annotated[
+        float, typer.Option(help="Stop with an error after this many seconds.")
+    ] = DEFAULT_TIME_LIMIT_S,
 ) -> None:
     """Select helpers for one instance and print the selection, objective and bound."""
     from agents.selection import SelectionError, solve
@@ -104,8 +108,12 @@ def select_command(
     else:
         assert scene is not None
         problem, rng_seed = _scene_instance(scene, seed, objective, cardinality)
+    if solver not in SOLVER_NAMES:
+        raise UserError(f"--solver {solver!r}: allowed {', '.join(SOLVER_NAMES)}")
+    check_size("N", solver, problem.n, SELECT_MAX_N)
     try:
-        result = solve(problem, solver, rng=rng_for(rng_seed, "policy"), horizon=horizon)
+        with time_limit(time_limit_s, f"select --solver {solver} (N = {problem.n})"):
+            result = solve(problem, solver, rng=rng_for(rng_seed, "policy"), horizon=horizon)
     except SelectionError as exc:
         raise UserError(str(exc)) from None
     out: dict[str, Any] = result.to_json()

@@ -29,14 +29,21 @@ def agent_command(
         float, typer.Option(min=1.0, help="Give up when no env answers within this, s.")
     ] = 60.0,
     threads: Annotated[int, typer.Option(min=1, help="torch threads for the detector.")] = 1,
+    secret_file: Annotated[
+        Path | None,
+        typer.Option(
+            help="The run's secret (a 0600 file the env printed); default: $MAVSIM_RUN_SECRET."
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="Print nothing on success.")] = False,
 ) -> None:
     """Host agents of a distributed run: fetch the scene from the env over zenoh, answer every
     step with the agents' actions and detections, leave when the env ends the run."""
     import os
 
-    from mavsim.app.distributed.worker import run_worker
+    from mavsim.app.distributed.worker import read_secret, run_worker
 
+    secret = read_secret(secret_file)
     names = [a.strip() for a in agents.split(",") if a.strip()] if agents else None
     stats = run_worker(
         run=run,
@@ -47,6 +54,7 @@ def agent_command(
         record=record,
         start_timeout_s=start_timeout_s,
         threads=threads,
+        secret=secret,
     )
     if not quiet:
         typer.echo(f"worker done: {stats.steps} steps, {stats.malformed} malformed bundles ignored")

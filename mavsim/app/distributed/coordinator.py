@@ -2,12 +2,15 @@
 
 ``DistributedAgents`` is an ``AgentHost`` (mavsim/app/hosts.py): each step it publishes every
 live worker's observation bundle, renders the next step's frames while the workers think
-(frames depend on world time only), and waits for the replies until the step deadline. A worker
-whose liveliness token disappears is dead from that step on; a worker that misses the deadline
-is silent for that step; either way its agents send nothing, and the ego re-selects among the
-volunteers still answering at its next decision. Malformed bytes on the run's key space are
-counted and ignored. Packet fates are a function of the seed, so a run without losses gives
-the in-process summary exactly.
+(frames depend on world time only), and waits for the replies of every live worker: lockstep,
+so a slow worker never changes the result. A worker whose liveliness token disappears is dead
+from that step on (its agents send nothing and the ego re-selects among the volunteers still
+answering); a worker slower than ``step_deadline_s`` is only noted (``late_steps``); a step
+that waits longer than ``stall_limit_s`` fails the run loudly (``RunFailed``).
+
+Every payload is sealed with the run's secret (``transport.seal``) and bound to its key; a
+reply's sender is the key it arrives on. Bytes that do not open or decode are counted and
+ignored. Packet fates are a function of the seed, so a run gives the in-process summary.
 """
 
 from __future__ import annotations
@@ -29,8 +32,9 @@ from agents.behaviour.ego import EgoStep
 from mavsim.app.distributed import keys
 from mavsim.app.distributed.wire import WireError, decode_reply, encode_observations
 from mavsim.app.hosts import EGO, HostStep
-from mavsim.errors import UserError
+from mavsim.errors import RunFailed, UserError
 from mavsim.scene.schema import Scene
+from transport.seal import SECRET_ENV, Sealer, SealError
 
 MAX_QUERY_BYTES = 4096
 
@@ -92,8 +96,10 @@ class DistributedAgents:
         session: an open zenoh session listening where the workers connect.
         assignment: worker id -> its agents, or None to accept hand-started workers that name
             their agents (``mavsim agent --agents ...``).
-        step_deadline_s: how long a step waits for replies (the first step waits
-            ``first_step_deadline_s``: workers warm up their detector).
+        sealer: seals and opens every payload with the run's secret.
+        step_deadline_s: a worker slower than this is noted late (a diagnostic; the step
+            still waits for it).
+        stall_limit_s: a step that waits this long for a live worker fails the run.
         start_timeout_s: how long ``start`` waits for every agent to have a live worker.
     """
 
@@ -104,15 +110,17 @@ class DistributedAgents:
         session: Any,
         assignment: dict[str, list[str]] | None,
         *,
+        sealer: Sealer,
         step_deadline_s: float = 10.0,
-        first_step_deadline_s: float = 60.0,
+        stall_limit_s: float = 600.0,
         start_timeout_s: float = 60.0,
     ) -> None:
         self.scene, self.run, self.session = scene, keys.check_name(run, "run id"), session
         self.all_agents = ["ego", *(f"vehicle_{k + 1}" for k in range(scene.cp.volunteers))]
         self.assignment = assignment
+        self.sealer = sealer
         self.step_deadline_s = step_deadline_s
-        self.first_step_deadline_s = first_step_deadline_s
+        self.stall_limit_s = stall_limit_s
         self.start_timeout_s = start_timeout_s
         self.lost: dict[str, int] = {}
         self.diag = Diagnostics()
@@ -140,7 +148,7 @@ class DistributedAgents:
 
         self._action_spaces = {a: sp.action_space(self.scene, a == EGO) for a in self.all_agents}
         s = self.session
-        self._decls.append(s.declare_queryable(keys.scene_key(self.run), self._on_query))
+        self._decls.append(s.declare_queryable(keys.scene_pattern(self.run), self._on_query))
         self._decls.append(s.declare_subscriber(keys.act_pattern(self.run), self._on_reply))
         self._decls.append(
             s.liveliness().declare_subscriber(
@@ -181,7 +189,8 @@ class DistributedAgents:
             return
         self._closed = True
         try:
-            self.session.put(keys.ctl_key(self.run), b"end")
+            key = keys.ctl_key(self.run)
+            self.session.put(key, self.sealer.seal(key, b"end"))
         except Exception:
             pass
         for d in reversed(self._decls):
@@ -192,25 +201,26 @@ class DistributedAgents:
         self._decls = []
 
     # ---- zenoh callbacks (zenoh threads) ----------------------------------------------------
+    def _answer(self, query: Any, body: dict[str, Any]) -> None:
+        key = str(query.key_expr)
+        sealed = self.sealer.seal(keys.answer_aad(key), json.dumps(body).encode())
+        query.reply(key, sealed)
+
     def _on_query(self, query: Any) -> None:
+        key = str(query.key_expr)
         try:
-            raw = query.payload.to_bytes() if query.payload is not None else b"{}"
-            if len(raw) > MAX_QUERY_BYTES:
-                raise ValueError("oversized")
-            ask = json.loads(raw)
-            worker = keys.check_name(str(ask["worker"]), "worker")
+            worker = keys.check_name(keys.last_chunk(key), "worker")
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            ask = json.loads(self.sealer.open(key, raw, MAX_QUERY_BYTES))
             wanted = ask.get("agents")
-        except (ValueError, KeyError, TypeError, UserError):
+        except (ValueError, KeyError, TypeError, AttributeError, UserError, SealError):
             with self._lock:
                 self.diag.malformed += 1
-            query.reply(keys.scene_key(self.run), json.dumps({"error": "malformed request"}))
-            return
+            return  # no answer: a peer without the secret learns nothing, not even the scene
         if self.assignment is not None:
             mine = self.assignment.get(worker)
             if mine is None:
-                query.reply(
-                    keys.scene_key(self.run), json.dumps({"error": f"unknown worker {worker}"})
-                )
+                self._answer(query, {"error": f"unknown worker {worker}"})
                 return
         else:
             if (
@@ -218,18 +228,14 @@ class DistributedAgents:
                 or not wanted
                 or not all(a in self.all_agents for a in wanted)
             ):
-                query.reply(
-                    keys.scene_key(self.run),
-                    json.dumps({"error": f"agents must be among {', '.join(self.all_agents)}"}),
-                )
+                self._answer(query, {"error": f"agents must be among {', '.join(self.all_agents)}"})
                 return
             mine = list(wanted)
         with self._cond:
             self._agents_of[worker] = mine
             self.diag.workers[worker] = mine
             self._cond.notify_all()
-        body = {"scene": self.scene.model_dump(mode="json"), "agents": mine}
-        query.reply(keys.scene_key(self.run), json.dumps(body))
+        self._answer(query, {"scene": self.scene.model_dump(mode="json"), "agents": mine})
 
     def _on_alive(self, sample: Any) -> None:
         import zenoh
@@ -251,16 +257,22 @@ class DistributedAgents:
             self._cond.notify_all()
 
     def _on_reply(self, sample: Any) -> None:
-        data = sample.payload.to_bytes()
+        key = str(sample.key_expr)
+        worker = keys.last_chunk(key)  # the sender is the key, never the payload
         try:
+            data = self.sealer.open(key, sample.payload.to_bytes())
             reply = decode_reply(data, self._action_spaces)
-        except WireError:
+        except (WireError, SealError):
             with self._lock:
                 self.diag.malformed += 1
             return
         with self._cond:
-            owned = set(self._agents_of.get(reply.worker, []))
-            if reply.worker not in self._alive or not set(reply.actions) <= owned:
+            owned = set(self._agents_of.get(worker, []))
+            if (
+                reply.worker != worker
+                or worker not in self._alive
+                or not set(reply.actions) <= owned
+            ):
                 self.diag.malformed += 1
                 return
             if reply.step != self._current_step:
@@ -283,7 +295,8 @@ class DistributedAgents:
         t0 = time.perf_counter()
         for w in live:
             mine = [a for a in self._agents_of.get(w, []) if a in obs]
-            self.session.put(keys.obs_key(self.run, w), encode_observations(k, obs, infos, mine))
+            key = keys.obs_key(self.run, w)
+            self.session.put(key, self.sealer.seal(key, encode_observations(k, obs, infos, mine)))
         t1 = time.perf_counter()
         self._dispatched = (k, live, t0, t1)
         env.prefetch_frames()  # the next frames, while the workers think
@@ -295,18 +308,28 @@ class DistributedAgents:
         assert self._dispatched is not None
         _k, live, t0, t1 = self._dispatched
         self._dispatched = None
-        deadline = t1 + (self.first_step_deadline_s if k == 0 else self.step_deadline_s)
+        late_at, stall_at = t1 + self.step_deadline_s, t1 + self.stall_limit_s
         with self._cond:
+            noted_late = False
             while True:
+                # lockstep: every live worker answers; only its death (liveliness) excuses it
                 waiting = [w for w in live if w in self._alive and w not in self._replies]
                 if not waiting:
                     break
-                left = deadline - time.perf_counter()
-                if left <= 0:
+                now = time.perf_counter()
+                if now >= late_at and not noted_late:
+                    noted_late = True
                     for w in waiting:
                         self.diag.late.setdefault(w, []).append(k)
-                    break
-                self._cond.wait(timeout=left)
+                if now >= stall_at:
+                    raise RunFailed(
+                        f"run {self.run}: step {k}: no reply from live worker(s) "
+                        f"{', '.join(waiting)} within the stall limit of "
+                        f"{self.stall_limit_s:g} s (--stall-limit-s); the run stops rather "
+                        "than change its result"
+                    )
+                wake = stall_at if noted_late else min(late_at, stall_at)
+                self._cond.wait(timeout=max(1e-3, wake - now))
             replies = dict(self._replies)
             last = max(self._arrival.values(), default=time.perf_counter())
             self._current_step = -1
@@ -337,11 +360,22 @@ class DistributedAgents:
 
 
 def spawn_workers(
-    run: str, endpoint: str, assignment: dict[str, list[str]], record_dir: Path | None
+    run: str,
+    endpoint: str,
+    assignment: dict[str, list[str]],
+    record_dir: Path | None,
+    secret: bytes,
 ) -> list[subprocess.Popen]:
-    """Start ``mavsim agent`` processes for the assignment (same interpreter, own sessions)."""
+    """Start ``mavsim agent`` processes for the assignment (same interpreter, own sessions);
+    the run's secret goes through their environment (readable by this user only), never
+    their command line (readable by every local user in ``ps``)."""
     procs = []
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "PYTHONUNBUFFERED": "1",
+        SECRET_ENV: secret.hex(),
+    }
     for worker, agents in assignment.items():
         cmd = [
             sys.executable,

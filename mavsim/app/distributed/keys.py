@@ -18,8 +18,22 @@ def check_name(value: str, what: str) -> str:
     return value
 
 
-def scene_key(run: str) -> str:
-    return f"mavsim/{run}/scene"
+def scene_key(run: str, worker: str) -> str:
+    """Where ``worker`` asks for the scene (its identity is this key's last chunk)."""
+    return f"mavsim/{run}/scene/{worker}"
+
+
+def scene_pattern(run: str) -> str:
+    return f"mavsim/{run}/scene/*"
+
+
+def answer_aad(key: str) -> str:
+    """What the env's answer on a scene key is sealed to (not the question's own key)."""
+    return f"{key}#answer"
+
+
+def last_chunk(key: str) -> str:
+    return str(key).rsplit("/", 1)[-1]
 
 
 def alive_key(run: str, who: str) -> str:

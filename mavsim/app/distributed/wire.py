@@ -9,6 +9,9 @@ computes.
 
 from __future__ import annotations
 
+import functools
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -44,6 +47,21 @@ class WireError(ValueError):
     """Bytes that are not a valid bundle or reply; the message says what was wrong."""
 
 
+def _only_wire_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """A decoder raises WireError and nothing else, whatever the bytes (fuzzed in tests)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except WireError:
+            raise
+        except Exception as exc:
+            raise WireError(f"{fn.__name__}: malformed ({type(exc).__name__})") from None
+
+    return wrapper
+
+
 # ---- arrays --------------------------------------------------------------------------------
 def pack_array(a: np.ndarray) -> dict[str, Any]:
     arr = np.ascontiguousarray(a)
@@ -72,7 +90,7 @@ def unpack_array(obj: Any, what: str, ndim: int | None = None) -> np.ndarray:
         raise WireError(f"{what}: expected {ndim} dimensions, got {len(shape)}")
     if not isinstance(data, bytes) or len(data) > MAX_ARRAY_BYTES:
         raise WireError(f"{what}: bad or oversized data")
-    n = int(np.prod(shape)) if shape else 1
+    n = math.prod(shape)  # Python ints: [2**20] * 4 must not wrap around to 0
     if n * np.dtype(dtype).itemsize != len(data):
         raise WireError(f"{what}: {len(data)} bytes do not fill shape {shape}")
     return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
@@ -144,6 +162,7 @@ class Observations:
     bad_messages: int
 
 
+@_only_wire_errors
 def decode_observations(data: bytes, spaces: dict[str, Any]) -> Observations:
     """Validate against the agents' observation spaces; undecodable inbox messages are dropped
     and counted. An agent's ``image`` may be absent (the worker renders its own camera); every
@@ -171,7 +190,7 @@ def decode_observations(data: bytes, spaces: dict[str, Any]) -> Observations:
         for m in item.get("inbox", []) if isinstance(item.get("inbox"), list) else []:
             try:
                 inbox.append(decode_message(m))
-            except DecodeError:
+            except (DecodeError, TypeError, ValueError):  # e.g. None instead of bytes
                 bad += 1
         t = item.get("t_s")
         if not isinstance(t, float):
@@ -335,6 +354,7 @@ class Reply:
     images: int
 
 
+@_only_wire_errors
 def decode_reply(data: bytes, action_spaces: dict[str, Any]) -> Reply:
     """Validate a worker's reply; every action must lie in its agent's action space."""
     obj = _unpack(data, "reply")

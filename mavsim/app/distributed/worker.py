@@ -4,6 +4,8 @@ zenoh only (``mavsim agent``).
 It fetches the scene from the env's queryable (announcing which agents it hosts), declares a
 liveliness token, then answers every observation bundle with its agents' actions and
 detections. It leaves when the env says so, or when the env's liveliness token disappears.
+Every payload is sealed with the run's secret (from ``MAVSIM_RUN_SECRET`` or a 0600 file):
+what does not open is counted and ignored, so only the env can end the run.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from mavsim.app.distributed import keys
 from mavsim.app.distributed.wire import WireError, decode_observations, encode_reply
 from mavsim.errors import UserError
+from transport.seal import SECRET_ENV, Sealer, SealError, parse_secret
 
 MAX_SCENE_BYTES = 1 << 20
 END = b"end"
@@ -32,21 +35,60 @@ class WorkerStats:
     bad_inbox_messages: int = 0
 
 
-def fetch_scene(session: Any, run: str, worker: str, agents: list[str] | None, timeout_s: float):
+def read_secret(secret_file: Path | None) -> bytes:
+    """The run's secret: from ``secret_file`` (owned by this user, mode 0600 or stricter) or
+    the ``MAVSIM_RUN_SECRET`` environment variable; a one-line UserError otherwise."""
+    import os
+    import stat
+
+    if secret_file is not None:
+        try:
+            st = secret_file.stat()
+            text = secret_file.read_text(encoding="ascii")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UserError(f"--secret-file: cannot read {secret_file} ({exc})") from None
+        if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO) or st.st_uid != os.getuid():
+            raise UserError(
+                f"--secret-file: {secret_file} must be yours with mode 0600 "
+                f"(it is {stat.filemode(st.st_mode)})"
+            )
+    else:
+        text = os.environ.get(SECRET_ENV, "")
+        if not text:
+            raise UserError(
+                f"no run secret: give --secret-file (the file the env printed) or set {SECRET_ENV}"
+            )
+    try:
+        return parse_secret(text)
+    except SealError as exc:
+        raise UserError(f"run secret: {exc}") from None
+
+
+def fetch_scene(
+    session: Any,
+    run: str,
+    worker: str,
+    agents: list[str] | None,
+    timeout_s: float,
+    sealer: Sealer,
+):
     """Ask the env for the scene (and our agents when not given); retries until ``timeout_s``."""
     from mavsim.scene.loader import parse_scene
 
-    ask = json.dumps({"worker": worker, "agents": agents}).encode()
+    key = keys.scene_key(run, worker)
+    ask = sealer.seal(key, json.dumps({"agents": agents}).encode())
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        for reply in session.get(keys.scene_key(run), payload=ask, timeout=2.0):
+        for reply in session.get(key, payload=ask, timeout=2.0):
             if reply.ok is None:
                 continue
-            raw = reply.ok.payload.to_bytes()
-            if len(raw) > MAX_SCENE_BYTES:
-                raise UserError(f"run {run}: the scene reply is over {MAX_SCENE_BYTES} bytes")
             try:
+                raw = sealer.open(
+                    keys.answer_aad(key), reply.ok.payload.to_bytes(), MAX_SCENE_BYTES
+                )
                 obj = json.loads(raw)
+            except SealError:
+                continue  # not the env (it does not know the secret): keep asking
             except ValueError:
                 raise UserError(f"run {run}: the scene reply is not JSON") from None
             if not isinstance(obj, dict) or "error" in obj:
@@ -57,7 +99,10 @@ def fetch_scene(session: Any, run: str, worker: str, agents: list[str] | None, t
                 raise UserError(f"run {run}: the env sent no agent list")
             return scene, mine
         time.sleep(0.2)
-    raise UserError(f"run {run}: no env answered on {keys.scene_key(run)} within {timeout_s:.0f} s")
+    raise UserError(
+        f"run {run}: no env answered on {key} within {timeout_s:.0f} s "
+        "(a wrong run secret gets no answer)"
+    )
 
 
 def run_worker(
@@ -71,6 +116,7 @@ def run_worker(
     start_timeout_s: float = 60.0,
     idle_timeout_s: float = 600.0,
     threads: int = 1,
+    secret: bytes,
 ) -> WorkerStats:
     """Serve ``agents`` of run ``run`` until the env ends it (see the module docstring)."""
     import torch
@@ -86,10 +132,11 @@ def run_worker(
     keys.check_name(worker, "--worker-id")
     torch.set_num_threads(max(1, threads))
     stats = WorkerStats()
+    sealer = Sealer(secret)
     conf = keys.zenoh_config(listen=[], connect=connect, config_file=config_file)
     inbox: queue.Queue[bytes | None] = queue.Queue()
     with zenoh.open(conf) as session:
-        scene, mine = fetch_scene(session, run, worker, agents, start_timeout_s)
+        scene, mine = fetch_scene(session, run, worker, agents, start_timeout_s, sealer)
         n = scene.cp.volunteers
         all_agents = ["ego", *(f"vehicle_{k + 1}" for k in range(n))]
         behaviours = make_behaviours(scene, mine, all_agents)
@@ -108,11 +155,24 @@ def run_worker(
             from mavsim.recorder import Recorder
 
             recorder = Recorder(record, recording_id=run)
+        obs_key, ctl_key = keys.obs_key(run, worker), keys.ctl_key(run)
+
+        def on_obs(sample: Any) -> None:
+            try:
+                inbox.put(sealer.open(obs_key, sample.payload.to_bytes()))
+            except SealError:
+                stats.malformed += 1
+
+        def on_ctl(sample: Any) -> None:
+            try:
+                if sealer.open(ctl_key, sample.payload.to_bytes()) == END:
+                    inbox.put(None)  # only the env, which holds the secret, ends the run
+            except SealError:
+                stats.malformed += 1
+
         subs = [
-            session.declare_subscriber(
-                keys.obs_key(run, worker), lambda s: inbox.put(s.payload.to_bytes())
-            ),
-            session.declare_subscriber(keys.ctl_key(run), lambda s: inbox.put(None)),
+            session.declare_subscriber(obs_key, on_obs),
+            session.declare_subscriber(ctl_key, on_ctl),
             session.liveliness().declare_subscriber(
                 keys.alive_key(run, keys.ENV),
                 lambda s: inbox.put(None) if s.kind == zenoh.SampleKind.DELETE else None,
@@ -145,7 +205,8 @@ def run_worker(
                 reply = encode_reply(
                     bundle.step, worker, step.actions, step.detections, ego, busy, step.images
                 )
-                session.put(keys.act_key(run, worker), reply)
+                act_key = keys.act_key(run, worker)
+                session.put(act_key, sealer.seal(act_key, reply))
                 stats.steps += 1
                 if recorder is not None:
                     recorder.log_worker_step(
