@@ -33,6 +33,7 @@ ALLOCATE_MAX_M: dict[str, int] = {
     "paper": 1000,
     "reference": 50,
     "global": 20,
+    "exact": 20,
     "uniform": 1000,
     "random": 1000,
 }
