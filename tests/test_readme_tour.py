@@ -38,6 +38,8 @@ SHORT: dict[str, list[str] | str] = {
     "mavsim run --distributed --workers 2": "tests/test_distributed.py",
     "mavsim bench episode --json": "tests/test_episode.py (bench episode --steps 3)",
     "mavsim bench distributed --json": "slow; tests/test_distributed.py",
+    "mavsim bench testing --json": "tests/test_testing_*.py",
+    "mavsim bench cli --json": "tests/test_cli_startup.py",
     "mavsim reproduce --quick": "tests/test_reproduce.py",
     "mavsim sweep foggy_highway --seeds 0-9 --policy proposed,random --set "
     "weather.fog_mor_m=40,80 --steps 20 --out recordings/sweep": [
