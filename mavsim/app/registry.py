@@ -9,7 +9,7 @@ cannot make the simulator import an arbitrary module (``subprocess:Popen``).
 
 from __future__ import annotations
 
-from importlib.metadata import EntryPoint, entry_points
+from importlib.metadata import EntryPoint, distributions
 
 from mavsim.errors import UserError
 
@@ -18,10 +18,14 @@ DETECTORS = "mavsim.detectors"
 
 
 def registered(group: str) -> dict[str, EntryPoint]:
-    """Registered name -> entry point of ``group`` (the first distribution wins)."""
+    """Registered name -> entry point of ``group`` (the first distribution wins). Every
+    distribution's metadata is read, not only the first of each name: a stale
+    ``mavsim.egg-info`` left in a source tree must not hide the installed entry points."""
     out: dict[str, EntryPoint] = {}
-    for ep in entry_points(group=group):
-        out.setdefault(ep.name, ep)
+    for dist in distributions():
+        for ep in dist.entry_points:
+            if ep.group == group:
+                out.setdefault(ep.name, ep)
     return out
 
 
