@@ -16,6 +16,11 @@ Conventions:
   misses far matches or merges near neighbours.
 * AP is COCO's 101-point interpolated average precision of all predictions ever added, pooled
   and ranked by score (the operating threshold does not cut the ranking).
+* Ignore regions (COCO's crowd rule, which is how pycocotools ignores ground truth): a
+  prediction that matches no ground truth but overlaps an ignore region (image: intersection
+  over its own area >= the threshold; BEV: within the region's gate) is neither a true nor a
+  false positive (``Match.ignored``; ``DetectionTally.add`` drops it); a region absorbs any
+  number of predictions.
 * Undefined ratios are ``None`` (JSON ``null``), never NaN: precision with no prediction at the
   threshold, recall and AP with no ground truth, F1 = 2 TP / (2 TP + FP + FN) with neither,
   mean IoU with no true positive.
@@ -87,6 +92,20 @@ def box_iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1e-300), 0.0)
 
 
+def crowd_overlap(pred: np.ndarray, regions: np.ndarray) -> np.ndarray:
+    """(n, m) intersection of each prediction with each region over the prediction's area
+    (COCO's IoU with a crowd region); 0 for a prediction of zero area."""
+    p, r = _boxes("pred", pred), _boxes("regions", regions)
+    w = np.clip(
+        np.minimum(p[:, None, 2], r[None, :, 2]) - np.maximum(p[:, None, 0], r[None, :, 0]), 0, None
+    )
+    h = np.clip(
+        np.minimum(p[:, None, 3], r[None, :, 3]) - np.maximum(p[:, None, 1], r[None, :, 1]), 0, None
+    )
+    area = np.clip(p[:, 2] - p[:, 0], 0, None) * np.clip(p[:, 3] - p[:, 1], 0, None)
+    return np.where(area[:, None] > 0, w * h / np.maximum(area[:, None], 1e-300), 0.0)
+
+
 def _pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise IoU of equal-length box arrays a[i], b[i] (no validation)."""
     w = np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0.0, None)
@@ -149,6 +168,14 @@ class Match:
     gt_index: np.ndarray
     iou: np.ndarray
     error_m: np.ndarray | None = None
+    ignored: np.ndarray | None = None
+    """(n,) bool, an unmatched prediction that matched an ignore region; None: no regions."""
+
+    def kept(self) -> np.ndarray:
+        """(n,) bool, the predictions that count (not ``ignored``)."""
+        if self.ignored is None:
+            return np.ones(len(self), bool)
+        return ~self.ignored
 
     def __len__(self) -> int:
         return int(self.tp.shape[0])
@@ -173,11 +200,16 @@ def match_boxes(
     pred_scores: np.ndarray,
     gt_boxes: np.ndarray,
     iou_threshold: float = 0.5,
+    ignore_boxes: np.ndarray | None = None,
 ) -> Match:
     """COCO-style greedy matching of predicted to ground-truth boxes.
 
     Predictions in descending score each take the unmatched ground truth of highest IoU, if that
-    IoU is >= ``iou_threshold`` (ties: the lower ground-truth index).
+    IoU is >= ``iou_threshold`` (ties: the lower ground-truth index). With ``ignore_boxes``, a
+    prediction left unmatched then takes the free ignore region of highest IoU >= the
+    threshold and is marked ``ignored``: COCO's crowd rule (``iscrowd``, which is how
+    pycocotools ignores ground truth): the overlap is the intersection over the prediction's
+    own area, and a region absorbs any number of predictions.
 
     Args:
         pred_boxes: (n, 4) predicted boxes, px.
@@ -207,7 +239,14 @@ def match_boxes(
             if cand[j] >= iou_threshold:
                 free[j] = False
                 gt_index[k], iou_out[k] = j, cand[j]
-    return Match(tp=gt_index >= 0, gt_index=gt_index, iou=iou_out)
+    ignored = None
+    if ignore_boxes is not None:
+        ign = _boxes("ignore_boxes", ignore_boxes)
+        ignored = np.zeros(n, bool)
+        left = np.flatnonzero(gt_index < 0)
+        if left.size and ign.shape[0]:
+            ignored[left] = crowd_overlap(pred[left], ign).max(axis=1) >= iou_threshold
+    return Match(tp=gt_index >= 0, gt_index=gt_index, iou=iou_out, ignored=ignored)
 
 
 def match_bev(
@@ -218,9 +257,16 @@ def match_bev(
     gate_m: float = 1.5,
     gate_rel: float = 0.08,
     footprint_m: float = DEFAULT_FOOTPRINT_M,
+    ignore_xy_m: np.ndarray | None = None,
+    depth_gate_per_m2: float = 0.0,
 ) -> Match:
     """Greedy BEV matching: by descending score, each prediction takes the nearest unmatched
-    ground truth within ``bev_gate_m(range of that ground truth from origin_xy_m)``.
+    ground truth within ``bev_gate_m(range of that ground truth from origin_xy_m)``; with
+    ``depth_gate_per_m2`` > 0 the gate along the line of sight from the origin is
+    ``max(that gate, depth_gate_per_m2 * range^2)`` (a monocular camera's depth error grows
+    with range^2, its bearing error does not: the fusion's own gate, agents/fusion); with
+    ``ignore_xy_m``, one left unmatched that lies within an ignore region's gate is marked
+    ``ignored`` (a region absorbs any number, COCO's crowd rule).
 
     Args:
         pred_xy_m: (n, 2) predicted foot points, m.
@@ -248,7 +294,19 @@ def match_bev(
     err = np.full(n, np.nan)
     if n and m:
         dist = np.hypot(pred[:, None, 0] - gt[None, :, 0], pred[:, None, 1] - gt[None, :, 1])
-        dist = np.where(dist <= gate[None, :], dist, np.inf)
+        if depth_gate_per_m2 > 0:
+            rel = gt - origin
+            rng = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)
+            ux, uy = rel[:, 0] / rng, rel[:, 1] / rng
+            dx = pred[:, None, 0] - gt[None, :, 0]
+            dy = pred[:, None, 1] - gt[None, :, 1]
+            along = np.abs(dx * ux[None, :] + dy * uy[None, :])
+            across = np.abs(dx * uy[None, :] - dy * ux[None, :])
+            gate_along = np.maximum(gate, depth_gate_per_m2 * rng**2)
+            ok = (across <= gate[None, :]) & (along <= gate_along[None, :])
+        else:
+            ok = dist <= gate[None, :]
+        dist = np.where(ok, dist, np.inf)
         free = np.ones(m, bool)
         for k in _score_order(scores):
             cand = np.where(free, dist[k], np.inf)
@@ -262,7 +320,42 @@ def match_bev(
         a = footprint_boxes(pred[tp], footprint_m)
         b = footprint_boxes(gt[gt_index[tp]], footprint_m)
         iou[tp] = _pair_iou(a, b)
-    return Match(tp=tp, gt_index=gt_index, iou=iou, error_m=err)
+    ignored = None
+    if ignore_xy_m is not None:
+        ign = _points("ignore_xy_m", ignore_xy_m)
+        ignored = np.zeros(n, bool)
+        for k in np.flatnonzero(~tp):  # each alone: a region absorbs any number
+            second = match_bev(
+                pred[k : k + 1],
+                scores[k : k + 1],
+                ign,
+                origin,
+                gate_m,
+                gate_rel,
+                footprint_m,
+                depth_gate_per_m2=depth_gate_per_m2,
+            )
+            ignored[k] = bool(second.tp[0])
+    return Match(tp=tp, gt_index=gt_index, iou=iou, error_m=err, ignored=ignored)
+
+
+def match_bev_iou(
+    pred_xy_m: np.ndarray,
+    pred_scores: np.ndarray,
+    gt_xy_m: np.ndarray,
+    iou_threshold: float,
+    footprint_m: float = DEFAULT_FOOTPRINT_M,
+    ignore_xy_m: np.ndarray | None = None,
+) -> Match:
+    """OpenCOOD's BEV rule: greedy matching on the IoU of the footprint boxes (side
+    ``footprint_m``) at ``iou_threshold`` (OpenCOOD reports AP at 0.5 and 0.7)."""
+    return match_boxes(
+        footprint_boxes(pred_xy_m, footprint_m),
+        pred_scores,
+        footprint_boxes(gt_xy_m, footprint_m),
+        iou_threshold,
+        ignore_boxes=None if ignore_xy_m is None else footprint_boxes(ignore_xy_m, footprint_m),
+    )
 
 
 def average_precision(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float | None:
@@ -338,19 +431,25 @@ class DetectionTally:
     iou: list[np.ndarray] = field(default_factory=list)
     n_gt: int = 0
 
+    ignored: int = 0
+
     def add(self, match: Match, n_gt: int, scores: np.ndarray) -> None:
-        """Add one frame: its ``Match``, its number of ground truths and the predictions' scores.
+        """Add one frame: its ``Match``, its number of ground truths and the predictions' scores;
+        predictions the match marks ``ignored`` are left out (counted in ``ignored``).
 
         Raises:
             MetricsError: lengths differ, ``n_gt`` < 0 or less than the frame's true positives.
         """
         s = _scores("scores", scores, len(match))
+        keep = match.kept()
+        self.ignored += int(np.count_nonzero(~keep))
+        s = s[keep]
         n_tp = int(np.count_nonzero(match.tp))
         if int(n_gt) < n_tp:
             raise MetricsError(f"n_gt: {n_gt} is less than the frame's {n_tp} true positives")
         self.scores.append(s)
-        self.tp.append(np.asarray(match.tp, bool).copy())
-        self.iou.append(np.asarray(match.iou, np.float64).copy())
+        self.tp.append(np.asarray(match.tp, bool)[keep].copy())
+        self.iou.append(np.asarray(match.iou, np.float64)[keep].copy())
         self.n_gt += int(n_gt)
 
     def summary(self, score_threshold: float = 0.0) -> dict[str, float | int | None]:
@@ -379,4 +478,5 @@ class DetectionTally:
             "fn": n_fn,
             "n_gt": self.n_gt,
             "n_pred": int(np.count_nonzero(op)),
+            "ignored": self.ignored,
         }

@@ -175,7 +175,8 @@ def test_proposed_helpers_raise_recall_in_fog(detector):
         coop, _ = _run({"seed": seed}, detector)
         alone, _ = _run({"seed": seed, "episode.policy": "ego-only"}, detector)
         s_alone = alone.summary
-        assert s_alone["cooperative"] == s_alone["ego_only"], "ego-only must fuse nothing"
+        ego_bev = {k: v for k, v in s_alone["ego_only"].items() if k != "image"}
+        assert s_alone["cooperative"] == ego_bev, "ego-only must fuse nothing"
         assert s_alone["ego_only"]["recall"] == coop.summary["ego_only"]["recall"]
         gains.append(coop.summary["cooperative"]["recall"] - s_alone["ego_only"]["recall"])
     assert all(g > 0 for g in gains), (

@@ -109,8 +109,12 @@ def test_two_senders_same_pedestrian():
     helper = wd([[20.6, 1.2]], 0.9, 3, height=[1.9])
     nms = fuse([ego, helper], "nms", ego_xy_m=EGO_XY)
     assert len(nms) == 1
-    assert nms.source.tolist() == [3] and nms.score.tolist() == [0.9]
-    np.testing.assert_allclose(nms.foot_xy_m, [[20.6, 1.2]])
+    # the ego's own position stands, with the cluster's best score
+    assert nms.source.tolist() == [0] and nms.score.tolist() == [0.9]
+    np.testing.assert_allclose(nms.foot_xy_m, [[20.0, 1.0]])
+    classic = fuse([ego, helper], "nms", ego_xy_m=EGO_XY, prefer_ego=False)
+    assert classic.source.tolist() == [3] and classic.score.tolist() == [0.9]
+    np.testing.assert_allclose(classic.foot_xy_m, [[20.6, 1.2]])
     vote = fuse([ego, helper], "vote", ego_xy_m=EGO_XY)
     assert len(vote) == 1 and vote.score.tolist() == [0.9]
     np.testing.assert_allclose(vote.foot_xy_m, [[(0.5 * 20 + 0.9 * 20.6) / 1.4, 1.2 - 0.1 / 1.4]])

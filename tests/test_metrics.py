@@ -210,6 +210,7 @@ def test_tally_conventions_are_json_safe():
         "fn": 0,
         "n_gt": 0,
         "n_pred": 0,
+        "ignored": 0,
     }
     tally = DetectionTally()
     tally.add(Match(np.zeros(0, bool), np.zeros(0, np.int64), np.zeros(0)), 2, np.zeros(0))

@@ -117,11 +117,16 @@ def fuse(
     min_votes: int = 2,
     ego_source: int = 0,
     ego_keep_score: float = 0.6,
+    prefer_ego: bool = True,
 ) -> WorldDetections:
     """Fuse the ego's and the helpers' ground-plane detections into one set.
 
     Methods:
-        ``"nms"``: one detection per cluster, its best (highest score) member, as it is.
+        ``"nms"``: one detection per cluster: the ego's own member where the ego detected it
+            (its position comes from its own camera, not from a back-projection across
+            another vehicle's pose), else the best (highest score) member, as it is; its score
+            is the cluster's best score. ``prefer_ego=False``: always the best member (the
+            classic NMS).
         ``"vote"``: majority voting: keep a cluster seen by at least ``min_votes`` distinct
             sources, or seen by the ego alone with score >= ``ego_keep_score``; its position,
             height and width are the score-weighted means of its members, its score the best
@@ -138,6 +143,7 @@ def fuse(
         min_votes: distinct sources a ``"vote"`` cluster needs, >= 1.
         ego_source: the ego's agent index.
         ego_keep_score: least score of an ego-only cluster that ``"vote"`` keeps.
+        prefer_ego: ``"nms"`` keeps the ego's member of a cluster (default True).
 
     Returns:
         The fused detections ranked by descending score, then source (deterministic).
@@ -168,7 +174,17 @@ def fuse(
     # a cluster's seed is its first member in rank order
     seed = order[np.unique(labels[order], return_index=True)[1]]
     if method == "nms":
-        return wd.take(seed)
+        if not prefer_ego:
+            return wd.take(seed)
+        rep = seed.copy()
+        ego_idx = np.flatnonzero(wd.source == ego_source)
+        rep[labels[ego_idx]] = ego_idx  # at most one ego member per cluster
+        best = wd.score[seed]
+        out = wd.take(rep)
+        out = WorldDetections(
+            out.foot_xy_m, out.height_m, out.width_m, best, out.source, out.box_xyxy_px
+        )
+        return out.take(rank_order(out))
     votes = np.bincount(labels, minlength=n_clusters)  # one member per source
     ego_only = (votes == 1) & (wd.source[seed] == ego_source)
     keep = (votes >= min_votes) | (ego_only & (wd.score[seed] >= ego_keep_score))

@@ -28,6 +28,8 @@ from mavsim.app.scoring import (
     StepScore,
     Tallies,
     contiguous_reach_m,
+    view_visible,
+    visible_mask,
 )
 from mavsim.env import EGO, CooperativePerceptionEnv, vehicle_roles
 from mavsim.recorder.records import CameraRecord, MessageRecord, StepRecord
@@ -153,9 +155,25 @@ class Episode:
         return obs, infos
 
     def _observe(self) -> _Observed:
-        """The ego's region-of-interest truth, its pose and every vehicle's visual range."""
+        """The ego's region-of-interest truth, its pose and every vehicle's visual range.
+
+        The truth marks which ROI pedestrians the ego sees (``visible_ego``) and which some
+        participating camera (the ego's or any volunteer's) sees (``visible_any``, the
+        cooperative truth; the rest are ignore regions), with each camera's view for IoU_s."""
         env = self.env
-        return _Observed(env.roi_truth(), env.pose(EGO), env.visual_ranges())
+        truth = dict(env.roi_truth())
+        ct = self.scene.weather.contrast_threshold
+        views: dict[str, dict[str, np.ndarray]] = {}
+        flags = []
+        for a in env.possible_agents:
+            frame = env.frame(a)
+            idx, ok = view_visible(frame, ct)
+            views[a] = {"index": idx, "ok": ok, "boxes": frame.pedestrians.box_xyxy_px}
+            flags.append((idx, ok))
+        truth["visible_ego"] = visible_mask(truth["index"], flags[:1])
+        truth["visible_any"] = visible_mask(truth["index"], flags)
+        truth["views"] = views  # type: ignore[assignment]
+        return _Observed(truth, env.pose(EGO), env.visual_ranges())
 
     def _think(self, obs: dict[str, Any], infos: dict[str, Any]) -> HostStep:
         """The host turns the observations into actions (detector batch, behaviours)."""

@@ -17,68 +17,168 @@ from agents.behaviour.base import agent_index
 from agents.fusion import WorldDetections, from_message, fuse
 from mavsim.env import EGO
 from mavsim.env.roi import in_roi
-from mavsim.metrics import DetectionTally, box_iou_matrix, match_bev, match_boxes
+from mavsim.metrics import (
+    DetectionTally,
+    box_iou_matrix,
+    match_bev,
+    match_bev_iou,
+    match_boxes,
+)
 from mavsim.scene.schema import Scene
 from mavsim.sensors.geometry import project_pedestrians
 from transport.units import dbm_to_mw
 
 DATA_KINDS = ("Detections", "FrameChunk")
 SCORE_THRESHOLD = 0.0  # the detector's own threshold already applies
+VISIBLE_MIN_FRACTION = 0.3
+"""A view sees a pedestrian when this fraction of its figure is unoccluded and in the image (the
+detector's evaluation rule, agents/perception/data.py) ..."""
+DEPTH_GATE_PX = 1.0
+"""The scoring gate along the ego's line of sight: this many pixels of box-bottom error in
+depth, ``DEPTH_GATE_PX * r^2 / (f * camera height)`` (the fusion's clustering rule)."""
+BEV_IOU_THRESHOLDS = (0.5, 0.7)
+"""Footprint-box IoU thresholds of the OpenCOOD-style BEV AP (``ap_bev_iou50``, ``_iou70``)."""
+
+
+def view_visible(frame: Any, contrast_threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """(pedestrian indices, visible flags) of one camera frame: visible fraction >=
+    ``VISIBLE_MIN_FRACTION`` and fog transmission >= the scene's contrast threshold (the
+    meteorological optical range's own definition: beyond it the figure's contrast is under
+    the threshold)."""
+    gt = frame.pedestrians
+    ok = (gt.visible_fraction >= VISIBLE_MIN_FRACTION) & (gt.transmission >= contrast_threshold)
+    return np.asarray(gt.index, np.int64), ok
+
+
+def visible_mask(index: np.ndarray, views: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """(p,) bool: pedestrian ``index[j]`` is visible in at least one of ``views``."""
+    seen = [idx[ok] for idx, ok in views]
+    pool = np.concatenate(seen) if seen else np.zeros(0, np.int64)
+    return np.isin(np.asarray(index, np.int64), pool)
 
 
 @dataclass
 class Tallies:
-    """Image-plane (the ego's image) and bird's-eye-view tallies for one detection source."""
+    """One detection source's tallies, all in bird's-eye view unless named ``image``.
 
-    image: DetectionTally = field(default_factory=DetectionTally)
+    Primary (``precision``, ``recall``, ``f1``, ``ap``): greedy matching within the
+    range-dependent gate (``mavsim.metrics.match_bev``) against the *cooperative truth* (ROI
+    pedestrians some participating camera sees); the other ROI pedestrians are ignore regions.
+    ``ap_bev_iou50`` / ``ap_bev_iou70``: the same truth, OpenCOOD's footprint-box IoU rule.
+    ``all_pedestrians``: the gate rule against every ROI pedestrian, seen or not (no ignores).
+    ``image`` (the ego alone): its own image, IoU >= 0.5, truth the pedestrians it sees, the
+    rest of the ROI's figures in its image ignore regions.
+    """
+
     bev: DetectionTally = field(default_factory=DetectionTally)
+    bev_iou: dict[float, DetectionTally] = field(
+        default_factory=lambda: {t: DetectionTally() for t in BEV_IOU_THRESHOLDS}
+    )
+    all_peds: DetectionTally = field(default_factory=DetectionTally)
+    image: DetectionTally | None = None
     steps: int = 0
-    best_iou_sum: float = 0.0
-    best_iou_n: int = 0
+    depth_gate_per_m2: float = DEPTH_GATE_PX / (277.0 * 1.4)
 
     def add(
         self,
-        boxes: np.ndarray,
         xy: np.ndarray,
         scores: np.ndarray,
         truth: dict[str, np.ndarray],
         ego_xy: tuple[float, float],
+        boxes: np.ndarray | None = None,
     ) -> dict[str, float]:
-        """Add one step (``boxes`` in the ego's image, NaN rows outside it; ``xy`` on the
-        ground); returns its image-plane precision / recall / F1."""
-        in_image = np.isfinite(truth["image_box_xyxy_px"]).all(axis=1)
-        gt_boxes = truth["image_box_xyxy_px"][in_image]
-        visible = np.isfinite(boxes).all(axis=1)  # detections that land in the ego's image
-        m = match_boxes(boxes[visible], scores[visible], gt_boxes)
-        self.image.add(m, len(gt_boxes), scores[visible])
-        mb = match_bev(xy, scores, truth["feet_xy_m"], origin_xy_m=ego_xy)
-        self.bev.add(mb, len(truth["feet_xy_m"]), scores)
-        # the paper's IoU column: per pedestrian the best overlap of any prediction (no
-        # threshold; 0 when nothing overlaps), IoU_s = max(IoU_e, IoU_h) for ego + helper
-        if len(gt_boxes):
-            if visible.any():
-                self.best_iou_sum += float(
-                    box_iou_matrix(boxes[visible], gt_boxes).max(axis=0).sum()
-                )
-            self.best_iou_n += len(gt_boxes)
+        """Add one step's ground-plane detections (and, for the ego alone, its image
+        ``boxes``); returns the step's primary precision / recall / F1."""
+        feet = truth["feet_xy_m"]
+        seen = truth["visible_any"]
+        gt, ign = feet[seen], feet[~seen]
+        k = self.depth_gate_per_m2
+        m = match_bev(xy, scores, gt, origin_xy_m=ego_xy, ignore_xy_m=ign, depth_gate_per_m2=k)
+        self.bev.add(m, len(gt), scores)
+        for t, tally in self.bev_iou.items():
+            tally.add(match_bev_iou(xy, scores, gt, t, ignore_xy_m=ign), len(gt), scores)
+        allm = match_bev(xy, scores, feet, origin_xy_m=ego_xy, depth_gate_per_m2=k)
+        self.all_peds.add(allm, len(feet), scores)
+        if boxes is not None:
+            self._add_image(boxes, scores, truth)
         self.steps += 1
+        kept = m.kept()
         tp = int(np.count_nonzero(m.tp))
-        n_pred, n_gt = int(visible.sum()), len(gt_boxes)
+        n_pred, n_gt = int(kept.sum()), len(gt)
         return {
             "precision": tp / n_pred if n_pred else 1.0,
             "recall": tp / n_gt if n_gt else 1.0,
             "f1": 2 * tp / (n_pred + n_gt) if n_pred + n_gt else 1.0,
         }
 
+    def _add_image(self, boxes: np.ndarray, scores: np.ndarray, truth: dict[str, Any]) -> None:
+        if self.image is None:
+            self.image = DetectionTally()
+        ib = truth["image_box_xyxy_px"]
+        in_image = np.isfinite(ib).all(axis=1)
+        own = truth["visible_ego"] & in_image
+        ok = np.isfinite(boxes).all(axis=1)
+        m = match_boxes(boxes[ok], scores[ok], ib[own], ignore_boxes=ib[in_image & ~own])
+        self.image.add(m, int(own.sum()), scores[ok])
+
     def summary(self) -> dict[str, Any]:
-        img = self.image.summary(SCORE_THRESHOLD)
-        out = {k: img[k] for k in ("precision", "recall", "f1", "ap", "mean_iou")}
-        out.update({k: img[k] for k in ("tp", "fp", "fn", "n_gt")})
-        bev = self.bev.summary(SCORE_THRESHOLD)
-        out["bev"] = {k: bev[k] for k in ("precision", "recall", "f1", "ap", "mean_iou")}
-        out["mean_best_iou"] = self.best_iou_sum / self.best_iou_n if self.best_iou_n else None
+        main = self.bev.summary(SCORE_THRESHOLD)
+        out: dict[str, Any] = {
+            k: main[k] for k in ("precision", "recall", "f1", "ap", "tp", "fp", "fn", "n_gt")
+        }
+        out["ignored"] = main["ignored"]
+        for t, tally in self.bev_iou.items():
+            out[f"ap_bev_iou{round(t * 100)}"] = tally.summary(SCORE_THRESHOLD)["ap"]
+        allp = self.all_peds.summary(SCORE_THRESHOLD)
+        out["all_pedestrians"] = {
+            k: allp[k] for k in ("precision", "recall", "f1", "ap", "tp", "fp", "fn", "n_gt")
+        }
+        if self.image is not None:
+            img = self.image.summary(SCORE_THRESHOLD)
+            out["image"] = {
+                k: img[k]
+                for k in ("precision", "recall", "f1", "ap", "mean_iou", "tp", "fp", "fn", "n_gt")
+            }
         out["steps"] = self.steps
         return out
+
+
+@dataclass
+class IouS:
+    """The paper's IoU_s for the ego with one helper: per pedestrian that either camera sees,
+    the better of IoU_e (the ego's best detection in its own image against its own truth box)
+    and IoU_h (the same in the helper's image), 0 when neither overlaps; averaged."""
+
+    total: float = 0.0
+    n: int = 0
+
+    def add(self, ego_view: dict[str, np.ndarray], helper_view: dict[str, np.ndarray]) -> None:
+        ids = np.union1d(ego_view["index"][ego_view["ok"]], helper_view["index"][helper_view["ok"]])
+        if ids.size == 0:
+            return
+        best = np.maximum(_view_iou(ego_view, ids), _view_iou(helper_view, ids))
+        self.total += float(best.sum())
+        self.n += int(ids.size)
+
+    def value(self) -> float | None:
+        return self.total / self.n if self.n else None
+
+
+def _view_iou(view: dict[str, np.ndarray], ids: np.ndarray) -> np.ndarray:
+    """Per pedestrian id: the best IoU of the view's detections with its truth box in that view
+    (0 where the view does not see it or nothing overlaps)."""
+    out = np.zeros(ids.size)
+    det = view["det_boxes"]
+    if len(det) == 0:
+        return out
+    pos = {int(p): i for i, p in enumerate(view["index"])}
+    rows = [
+        (j, pos[int(p)]) for j, p in enumerate(ids) if int(p) in pos and view["ok"][pos[int(p)]]
+    ]
+    if rows:
+        js, ii = (np.array(x) for x in zip(*rows, strict=True))
+        out[js] = box_iou_matrix(det, view["boxes"][ii]).max(axis=0)
+    return out
 
 
 @dataclass
@@ -129,9 +229,14 @@ class EpisodeScore:
     def __init__(self, scene: Scene, vehicle_of: Any) -> None:
         self.scene = scene
         self.vehicle_of = vehicle_of
-        self.ego_t, self.coop_t = Tallies(), Tallies()
+        cam = scene.camera
+        self.depth_gate_per_m2 = DEPTH_GATE_PX / (cam.focal_px * cam.mount_height_m)
+        self.ego_t, self.coop_t = self._tally(), self._tally()
         self.helper_t: dict[str, Tallies] = {}
         self.pair_t: dict[str, Tallies] = {}
+        self.pair_ego_t: dict[str, Tallies] = {}
+        self.iou_s: dict[str, IouS] = {}
+        self.truth_n = {"roi": 0, "cooperative": 0, "ego": 0}
         self.selections: list[dict[str, Any]] = []
         self.lost: dict[str, int] = {}
         self.fates_total = self.fates_ok = 0
@@ -141,6 +246,9 @@ class EpisodeScore:
         self.vr_ego: list[float] = []
         self.vr_coop: list[float] = []
         self.per_step: list[dict[str, float]] = []
+
+    def _tally(self) -> Tallies:
+        return Tallies(depth_gate_per_m2=self.depth_gate_per_m2)
 
     # ---- one step ------------------------------------------------------------------------
     def score(self, step: PlayedStep) -> StepScore:
@@ -158,24 +266,27 @@ class EpisodeScore:
         return StepScore(row, fused_boxes, link_ok)
 
     def _detections(self, step: PlayedStep) -> tuple[dict[str, float], np.ndarray]:
-        """The ego alone, the fused set, and the ego with each helper whose data arrived."""
+        """The ego alone, the fused set, and the ego with each helper whose data arrived (the
+        ego alone also on exactly those steps, so Table 1's pairs share their steps)."""
         ego_step, truth, pose = step.thought.ego, step.truth, step.ego_pose
         ego_xy = (pose.x_m, pose.y_m)
         own = ego_step.own_world
-        own_boxes = self.in_ego_image(own, pose)
-        row = {
-            f"ego_only/{m}": v
-            for m, v in self.ego_t.add(own_boxes, own.foot_xy_m, own.score, truth, ego_xy).items()
-        }
+        self.truth_n["roi"] += len(truth["feet_xy_m"])
+        self.truth_n["cooperative"] += int(np.count_nonzero(truth["visible_any"]))
+        self.truth_n["ego"] += int(np.count_nonzero(truth["visible_ego"]))
+        own_boxes = own.box_xyxy_px if own.box_xyxy_px is not None else np.zeros((len(own), 4))
+        ego_row = self.ego_t.add(own.foot_xy_m, own.score, truth, ego_xy, boxes=own_boxes)
+        row = {f"ego_only/{m}": v for m, v in ego_row.items()}
         fused = ego_step.fused
         fused_boxes = self.in_ego_image(fused, pose)
-        coop = self.coop_t.add(fused_boxes, fused.foot_xy_m, fused.score, truth, ego_xy)
+        coop = self.coop_t.add(fused.foot_xy_m, fused.score, truth, ego_xy)
         row.update({f"cooperative/{m}": v for m, v in coop.items()})
         # the ego with each helper whose detections arrived (the paper's EGO+Hk rows)
         for h, wd in ego_step.received.items():
             pair = fuse([own, wd], self.scene.episode.fusion, ego_xy_m=np.array(ego_xy))
-            self.pair_t.setdefault(h, Tallies()).add(
-                self.in_ego_image(pair, pose), pair.foot_xy_m, pair.score, truth, ego_xy
+            self.pair_t.setdefault(h, self._tally()).add(pair.foot_xy_m, pair.score, truth, ego_xy)
+            self.pair_ego_t.setdefault(h, self._tally()).add(
+                own.foot_xy_m, own.score, truth, ego_xy
             )
         return row, fused_boxes
 
@@ -210,19 +321,30 @@ class EpisodeScore:
         ego_xy = (pose.x_m, pose.y_m)
         if self.scene.episode.share == "frames":
             for h, wd in ego_step.received.items():
-                self.helper_t.setdefault(h, Tallies()).add(
-                    self.in_ego_image(wd, pose), wd.foot_xy_m, wd.score, truth, ego_xy
+                self.helper_t.setdefault(h, self._tally()).add(
+                    wd.foot_xy_m, wd.score, truth, ego_xy
                 )
             for a, sends in log.sent.items():
                 if any(kind == "FrameChunk" for kind, _p, _w in sends):
                     self.helpers_ever.add(a)
+        delivered = {
+            f.sender
+            for f in log.fates
+            if f.kind == "Detections" and f.receiver == EGO and f.delivered
+        }
+        views = truth.get("views", {})
+        own = ego_step.own
         for h, msg in log.shared.items():
             self.helpers_ever.add(h)
             wd = from_message(msg, agent_index(h), cam=self.scene.camera)
+            if h in delivered and EGO in views and h in views:
+                # IoU_s: each camera in its own image, this step's frames
+                ego_view = dict(views[EGO], det_boxes=_boxes_of(own))
+                hb = wd.box_xyxy_px if wd.box_xyxy_px is not None else np.zeros((0, 4))
+                hb = hb[np.isfinite(hb).all(axis=1)]
+                self.iou_s.setdefault(h, IouS()).add(ego_view, dict(views[h], det_boxes=hb))
             wd = wd.take(np.flatnonzero(in_roi(wd.foot_xy_m, pose, self.scene.episode.roi_ahead_m)))
-            self.helper_t.setdefault(h, Tallies()).add(
-                self.in_ego_image(wd, pose), wd.foot_xy_m, wd.score, truth, ego_xy
-            )
+            self.helper_t.setdefault(h, self._tally()).add(wd.foot_xy_m, wd.score, truth, ego_xy)
 
     def _radio(self, step: PlayedStep) -> dict[str, float]:
         """Energy of the helpers' data, message fates and the bytes that reached the ego."""
@@ -283,6 +405,16 @@ class EpisodeScore:
         return boxes
 
     # ---- the summary ---------------------------------------------------------------------
+    def _pair_summary(self, h: str, t: Tallies) -> dict[str, Any]:
+        """EGO+Hk: the pair's tallies, the ego alone on the same steps, the gain, IoU_s."""
+        out = t.summary()
+        ego = self.pair_ego_t[h].summary()
+        out["ego_same_steps"] = {k: ego[k] for k in ("precision", "recall", "f1", "ap", "steps")}
+        out["f1_gain"] = None if out["f1"] is None or ego["f1"] is None else out["f1"] - ego["f1"]
+        iou_s = self.iou_s.get(h)
+        out["iou_s"] = None if iou_s is None else iou_s.value()
+        return out
+
     def summary(self, counts: dict[str, int], lost_agents: dict[str, int]) -> dict[str, Any]:
         """The summary JSON's blocks (no timing, so equal seeds give equal summaries)."""
         scene = self.scene
@@ -304,7 +436,11 @@ class EpisodeScore:
             "ego_only": self.ego_t.summary(),
             "cooperative": self.coop_t.summary(),
             "helpers": {h: t.summary() for h, t in _by_agent(self.helper_t)},
-            "ego_plus": {h: t.summary() for h, t in _by_agent(self.pair_t)},
+            "ego_plus": {h: self._pair_summary(h, t) for h, t in _by_agent(self.pair_t)},
+            "truth": {
+                "rule": "visible fraction >= 0.3 and fog transmission >= the contrast threshold",
+                **self.truth_n,
+            },
             "visual_range_m": {
                 "ego": _r(np.mean(vr_ego), 2) if vr_ego else None,
                 "cooperative": _r(np.mean(vr_coop), 2) if vr_coop else None,
@@ -324,6 +460,13 @@ class EpisodeScore:
             "helpers_used": sorted(self.helpers_ever, key=agent_key),
             "lost_agents": dict(sorted(lost_agents.items(), key=lambda kv: agent_key(kv[0]))),
         }
+
+
+def _boxes_of(det: Any) -> np.ndarray:
+    """The ego's own detector boxes in its image ((0, 4) without any)."""
+    if det is None or len(det.boxes_xyxy_px) == 0:
+        return np.zeros((0, 4))
+    return np.asarray(det.boxes_xyxy_px, np.float64).reshape(-1, 4)
 
 
 def contiguous_reach_m(offsets_m: np.ndarray, ranges_m: np.ndarray, own_m: float) -> float:

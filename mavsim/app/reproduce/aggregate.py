@@ -31,21 +31,23 @@ PAPER_TABLE2 = {
 
 
 def block_metrics(block: dict[str, Any] | None) -> dict[str, float | None]:
-    """One detection tally's metrics; ``iou`` is the mean IoU of true positives (IoU >= 0.5,
-    the ego's image) and ``iou_over_truth`` the same IoU averaged over every ground truth with
-    0 for a missed one (= iou x recall); ``best_iou`` per truth the best overlap of any
-    prediction, no threshold (the paper's IoU_s = max(IoU_e, IoU_h))."""
+    """One detection tally's metrics: precision, recall, F1 and AP are the primary (bird's-eye
+    view, cooperative truth) ones; ``iou`` is the mean IoU of the ego's image-plane true
+    positives (IoU >= 0.5, its own image; None for other sources) and ``iou_over_truth`` that
+    IoU times the image recall; ``best_iou`` the paper's IoU_s (EGO+Hk blocks only)."""
     if block is None:
         return dict.fromkeys(METRICS)
-    iou, rec = block.get("mean_iou"), block.get("recall")
+    image = block.get("image") or {}
+    iou, rec = image.get("mean_iou"), block.get("recall")
+    img_rec = image.get("recall")
     return {
         "iou": iou,
         "recall": rec,
         "f1": block.get("f1"),
         "precision": block.get("precision"),
         "ap": block.get("ap"),
-        "iou_over_truth": (iou or 0.0) * rec if rec is not None else None,
-        "best_iou": block.get("mean_best_iou"),
+        "iou_over_truth": (iou or 0.0) * img_rec if img_rec is not None else None,
+        "best_iou": block.get("iou_s"),
     }
 
 
@@ -67,13 +69,17 @@ def table1(results: list[dict[str, Any]]) -> dict[str, Any]:
     seeds = sorted(r["task"]["seed"] for r in eps)
     by = _by_seed(eps, "all")
     cols: dict[str, list[dict[str, float | None]]] = {}
+    same_steps: dict[str, list[float | None]] = {}
     for s in seeds:
         res = by[s]
         cols.setdefault("EGO", []).append(block_metrics(res["ego_only"]))
         for k in (1, 2, 3):
             h = f"vehicle_{k}"
             cols.setdefault(f"H{k}", []).append(block_metrics(res["helpers"].get(h)))
-            cols.setdefault(f"EGO+H{k}", []).append(block_metrics(res["ego_plus"].get(h)))
+            pair = res["ego_plus"].get(h)
+            cols.setdefault(f"EGO+H{k}", []).append(block_metrics(pair))
+            # the pair against the ego alone on the same steps (the steps Hk's data arrived)
+            same_steps.setdefault(f"EGO+H{k}", []).append(None if pair is None else pair["f1_gain"])
         cols.setdefault("EGO+H1+H2+H3", []).append(block_metrics(res["cooperative"]))
     f1 = {c: [row["f1"] for row in v] for c, v in cols.items()}
     return {
@@ -82,7 +88,11 @@ def table1(results: list[dict[str, Any]]) -> dict[str, Any]:
         "paper": {
             c: dict(zip(("iou", "recall", "f1"), v, strict=True)) for c, v in PAPER_TABLE1.items()
         },
-        "f1_gain_vs_ego": {c: paired_diff_ci(f1[c], f1["EGO"]) for c in f1 if c.startswith("EGO+")},
+        "f1_gain_vs_ego": {
+            c: mean_ci(same_steps[c]) if c in same_steps else paired_diff_ci(f1[c], f1["EGO"])
+            for c in f1
+            if c.startswith("EGO+")
+        },
         "per_seed_f1": f1,
     }
 
