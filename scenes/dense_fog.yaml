@@ -24,13 +24,13 @@ traffic:
   min_gap_m: 10.0                 # m between vehicle centres in one lane (hard core)
   speed:                          # truncated Gaussian, m/s
     mean_mps: 27.0                # 97 km/h
-    std_mps: 3.0
-    min_mps: 20.0
-    max_mps: 33.0
+    std_mps: 6.0                  # spread speeds: motion blur (f3) differs between volunteers
+    min_mps: 15.0
+    max_mps: 38.0
   types:                          # share (0..1) and size in m
-    car: {share: 0.65, length_m: 4.5, width_m: 1.8, height_m: 1.5}
+    car: {share: 0.55, length_m: 4.5, width_m: 1.8, height_m: 1.5}
     van: {share: 0.20, length_m: 5.5, width_m: 2.0, height_m: 2.3}
-    truck: {share: 0.15, length_m: 12.0, width_m: 2.5, height_m: 3.6}
+    truck: {share: 0.25, length_m: 12.0, width_m: 2.5, height_m: 3.6}
 
 ego:
   lane: 1                         # lane index, 0 = rightmost
@@ -39,8 +39,8 @@ ego:
   type: car                       # car | van | truck
 
 pedestrians:
-  count: 12                       # people (or count: null and density_per_km: per km)
-  interval_m: [15.0, 250.0]       # m of arc length ahead of the ego's start
+  count: 24                       # people (or count: null and density_per_km: per km)
+  interval_m: [15.0, 420.0]       # m ahead of the ego's start: its 10 s of travel plus the ROI
   placement:                      # shares, normalised to sum to 1
     roadside: 0.2                 # beyond the shoulder
     shoulder: 0.5                 # on the paved shoulder
@@ -54,7 +54,8 @@ distractors:
   tree_share: 0.4                 # fraction of trees
   sign_share: 0.3                 # fraction of signs; the rest are poles
 
-incidents: []                     # no accident scene
+incidents:                        # stopped vehicles on the shoulder lane: they hide what lies behind
+  - {at_m: 190.0, lane: 0, vehicles: 2, pedestrians: 2}
 
 weather:
   fog_mor_m: 40.0                 # m, meteorological optical range (very dense fog)

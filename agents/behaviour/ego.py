@@ -12,6 +12,7 @@ the ego fuses its own detections with the helpers' that arrived (``agents.fusion
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +34,7 @@ from agents.selection.solve import SelectionResult
 from agents.selection.solve import evaluate as evaluate_selection
 from mavsim.env.roi import in_roi
 from mavsim.env.spaces import MAX_BOXES, pack_boxes
+from mavsim.errors import UserError
 from mavsim.scene.schema import Scene
 from mavsim.sensors.camera import blur_length_px
 from mavsim.world.world import CameraPose
@@ -68,6 +70,13 @@ class EgoAgent(AgentBehaviour):
         self.policy = POLICY_SPECS[scene.episode.policy]
         self.interval_steps = max(1, round(scene.cp.interval_s / scene.cp.dt_s))
         self.reset()
+
+    HINDSIGHT_SOLVERS = ("oracle", "anti-oracle")
+    """Policies whose selection comes from a hindsight schedule (``self.schedule``, set by the
+    composition root from a first pass over the same seed; mavsim/app/oracle.py)."""
+
+    schedule: dict[int, tuple[str, ...]] | None = None
+    """Decision step -> the helpers the hindsight pass chose (oracle and anti-oracle only)."""
 
     def reset(self) -> None:
         self.volunteers: dict[str, Volunteer] = {}
@@ -134,7 +143,7 @@ class EgoAgent(AgentBehaviour):
                 self.request_step = k
                 self.volunteers = {}
             if k == self.request_step + 1 + self.scene.episode.volunteer_deadline_steps:
-                self._decide(obs, action, step)
+                self._decide(obs, action, step, k)
         # fusion: own detections plus what arrived from helpers
         pose = self.own_pose(obs)
         cam = self.scene.camera
@@ -189,7 +198,9 @@ class EgoAgent(AgentBehaviour):
         return wd.take(np.flatnonzero(in_roi(wd.foot_xy_m, pose, self.scene.episode.roi_ahead_m)))
 
     # ---- selection and allocation -----------------------------------------------------------
-    def _decide(self, obs: dict[str, Any], action: dict[str, Any], step: EgoStep) -> None:
+    def _decide(
+        self, obs: dict[str, Any], action: dict[str, Any], step: EgoStep, k: int = -1
+    ) -> None:
         names = sorted(self.volunteers, key=agent_index)
         step.candidates = tuple(names)
         if not names:
@@ -197,7 +208,10 @@ class EgoAgent(AgentBehaviour):
             action["decide"] = 1  # releases the previous helpers
             return
         problem = self._selection_problem(obs, names)
-        result = self.select_helpers(problem)
+        if self.policy.solver in self.HINDSIGHT_SOLVERS:
+            result = self._scheduled(problem, names, k)
+        else:
+            result = self.select_helpers(problem)
         chosen = [names[i] for i in result.selected]
         step.selection = result
         step.scores = {
@@ -223,6 +237,33 @@ class EgoAgent(AgentBehaviour):
         the scene's policy solver. Override it for a new selection policy (docs/TESTING.md);
         ``agents.selection.solve.as_result`` wraps a mask or indices in a result."""
         return select(problem, self.policy.solver, rng=self.rng)
+
+    def _scheduled(self, problem: SelectionProblem, names: list[str], k: int) -> SelectionResult:
+        """The hindsight schedule's helpers for the decision at step ``k`` (those of them that
+        answered this time), as a ``SelectionResult`` of the policy's objective."""
+        if self.schedule is None:
+            raise UserError(
+                f"episode.policy {self.policy.name}: needs the hindsight pass that mavsim run "
+                "and mavsim reproduce make (mavsim/app/oracle.py); none was given"
+            )
+        t0 = time.perf_counter()
+        want = set(self.schedule.get(k, ()))
+        mask = np.array([n in want for n in names], bool)
+        return SelectionResult(
+            selected=tuple(int(i) for i in np.flatnonzero(mask)),
+            mask=mask,
+            objective=float(evaluate_selection(problem, mask)) if mask.any() else math.inf,
+            lower_bound=None,
+            upper_bound=None,
+            status="hindsight",
+            iterations=0,
+            time_s=time.perf_counter() - t0,
+            solver=self.policy.solver or "",
+            objective_name=problem.objective,
+            sense="min",
+            horizon="interval",
+            feasible=True,
+        )
 
     def _selection_problem(self, obs: dict[str, Any], names: list[str]) -> SelectionProblem:
         cam, cp = self.scene.camera, self.scene.cp

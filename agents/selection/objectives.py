@@ -7,7 +7,7 @@ Both are *separable fractional*: f(s) = w^T s + c / (rho^T s) with w, rho per he
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -134,10 +134,21 @@ def normalized_separable(p: SelectionProblem) -> SeparableForm:
     return SeparableForm(w, p.p * r / _ref(r), float(w2))
 
 
+def effective_separable(p: SelectionProblem) -> SeparableForm:
+    """``normalized_separable`` with f2 on the effective visual range: R_i is the mean over the
+    CP interval of min(R_it, MOR) (``R_eff``; R where the problem has none). In 80 m fog a
+    300 m gap and an 80 m gap both see under 80 m: the paper's f2 (on the gap R_it, capped at
+    400 m) ranks the first far above the second, this one does not."""
+    r_eff = p.R if p.R_eff is None else p.R_eff
+    return normalized_separable(replace(p, R=r_eff))
+
+
 def separable(p: SelectionProblem) -> SeparableForm:
-    """The separable form of a problem's objective (paper or normalized)."""
+    """The separable form of a problem's objective (paper, normalized or effective)."""
     if p.objective == "paper":
         return paper_separable(p)
     if p.objective == "normalized":
         return normalized_separable(p)
+    if p.objective == "effective":
+        return effective_separable(p)
     raise ValueError(f"objective {p.objective!r} is not separable fractional")

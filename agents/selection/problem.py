@@ -14,9 +14,9 @@ from typing import Any, Literal
 import numpy as np
 
 Cardinality = Literal["at_most", "exactly"]
-ObjectiveName = Literal["paper", "normalized", "coverage"]
+ObjectiveName = Literal["paper", "normalized", "effective", "coverage"]
 CARDINALITIES: tuple[str, ...] = ("at_most", "exactly")
-OBJECTIVES: tuple[str, ...] = ("paper", "normalized", "coverage")
+OBJECTIVES: tuple[str, ...] = ("paper", "normalized", "effective", "coverage")
 
 MAX_ABS = 1e9  # m, m/s: anything larger is a unit error, and sums over N x T must stay finite
 MIN_ABS = 1e-12  # smaller magnitudes count as 0 (keeps 1/y and c/y^2 finite)
@@ -93,7 +93,9 @@ class SelectionProblem:
         camera: the blur constants.
         M: helpers to select, >= 1.
         cardinality: ``at_most`` (sum s <= M, the paper) or ``exactly`` (sum s = M).
-        objective: ``paper`` (f1 + f2 + f3), ``normalized`` or ``coverage``.
+        objective: ``paper`` (f1 + f2 + f3), ``normalized``, ``effective`` (normalized with
+            f2 on the effective range min(R_it, MOR) averaged over the interval) or
+            ``coverage``.
         delivery: per-helper delivery probability in [0, 1], (N,); None means 1.
         R_eff: effective ranges for coverage (fog-limited), (N, T+1) m; None means R.
         roi_m: length of the ego's region of interest ahead, m (coverage).

@@ -235,11 +235,24 @@ def _dispatch(p: SelectionProblem, solver: str, rng: np.random.Generator | None)
         out = _enumerate(form, p)
         return out.mask, out.bound, None, "optimal", out.nodes, {}
     if solver == "paper":
-        start = baselines.proximity(p) if p.cardinality == "at_most" or p.n >= p.M else None
-        out = solve_paper(form, p.M, p.sizes(), start if start is not None else np.zeros(p.n, bool))
-        return out.mask, out.bound, None, out.status, out.iterations, out.info
+        # the paper's chi_1 is arbitrary: start from the M best by w_i / rho_i (cost per unit
+        # of range), not from proximity, so agreeing with proximity is the solver's finding;
+        # info["start_survived"] says whether Dinkelbach moved away from it
+        start = _ratio_start(form, p.M)
+        out = solve_paper(form, p.M, p.sizes(), start)
+        info = dict(out.info, start_survived=bool(np.array_equal(out.mask, start)))
+        return out.mask, out.bound, None, out.status, out.iterations, info
     # greedy on a separable objective: add the helper that lowers f most, while it does
     return _greedy_separable(form, p)
+
+
+def _ratio_start(form, m: int) -> np.ndarray:
+    """The M helpers of least w_i / rho_i (helpers with rho_i = 0 last), ties by index."""
+    rho = np.asarray(form.rho, float)
+    key = np.where(rho > 0, np.asarray(form.w, float) / np.where(rho > 0, rho, 1.0), np.inf)
+    mask = np.zeros(rho.size, bool)
+    mask[np.argsort(key, kind="stable")[: min(m, rho.size)]] = True
+    return mask
 
 
 def _enumerate(form, p: SelectionProblem):
@@ -282,7 +295,8 @@ def _coverage(p: SelectionProblem, solver: str):
         return mask, None, ub, "optimal" if certified else "node_limit", nodes, {}
     if solver == "paper":
         raise SelectionError(
-            "solver 'paper' solves the paper's objective; use objective 'paper' or 'normalized'"
+            "solver 'paper' solves the paper's objective; use objective 'paper', 'normalized' "
+            "or 'effective'"
         )
     mask, evals = lazy_greedy(cov, p.M, exactly)
     return mask, None, None, "feasible", evals, {"guarantee": "1 - 1/e"}

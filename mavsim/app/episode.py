@@ -39,6 +39,7 @@ from transport.bus.base import Bus
 __all__ = ["Episode", "EpisodeResult", "Tallies", "contiguous_reach_m"]
 
 PHASES = ("detect", "agents", "env", "metrics", "record")
+HINDSIGHT_POLICIES = ("oracle", "anti-oracle")
 
 
 @dataclass
@@ -112,6 +113,10 @@ class Episode:
         played (``EpisodeResult.steps_done``)."""
         t0 = time.perf_counter()
         self.timing = dict.fromkeys(PHASES, 0.0)
+        if self.scene.episode.policy in HINDSIGHT_POLICIES:
+            from mavsim.app.oracle import prepare
+
+            prepare(self)  # the hindsight pass (mavsim/app/oracle.py)
         obs, infos = self._start()
         score = EpisodeScore(self.scene, self.env.vehicle_of)
         dispatch = getattr(self.host, "dispatch", None)

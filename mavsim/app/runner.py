@@ -64,8 +64,8 @@ def run_scene(
 
 
 def _metrics_table(summary: dict[str, Any], title: str) -> Table:
-    table = Table(title=title)
-    for col in ("source", "precision", "recall", "F1", "AP", "mean IoU", "steps"):
+    table = Table(title=title + " (bird's-eye view, cooperative truth; image: the ego's own)")
+    for col in ("source", "precision", "recall", "F1", "AP", "image F1", "steps"):
         table.add_column(col, justify="right")
 
     def fmt(x: Any) -> str:
@@ -80,7 +80,7 @@ def _metrics_table(summary: dict[str, Any], title: str) -> Table:
             fmt(m["recall"]),
             fmt(m["f1"]),
             fmt(m["ap"]),
-            fmt(m["mean_iou"]),
+            fmt((m.get("image") or {}).get("f1")),
             str(m["steps"]),
         )
     return table

@@ -6,6 +6,7 @@ DEFAULT_SCENE = "foggy_highway"
 
 POLICIES: tuple[str, ...] = (
     "proposed",
+    "proposed-paper",
     "coverage",
     "exact",
     "random",
@@ -13,5 +14,7 @@ POLICIES: tuple[str, ...] = (
     "min-velocity",
     "all",
     "ego-only",
+    "oracle",
+    "anti-oracle",
 )
 """Helper-selection policies by name (see agents/behaviour/policies.py)."""

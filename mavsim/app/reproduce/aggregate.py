@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from mavsim.app.reproduce.plan import OBJECTIVE_POLICIES, TABLE2_POLICIES
-from mavsim.app.reproduce.stats import mean_ci, paired_diff_ci
+from mavsim.app.reproduce.stats import holm, mean_ci, paired_diff_ci, paired_test
 from mavsim.app.reproduce.tasks import ALLOCATION_SOLVERS, SELECTION_METHODS
 
 METRICS = ("iou", "recall", "f1", "precision", "ap", "iou_over_truth", "best_iou")
@@ -124,7 +124,35 @@ def policy_table(
         "f1_gain_vs_ego": {p: paired_diff_ci(f1[p], ego_f1) for p in policies},
         "f1_diff_vs_first": {p: paired_diff_ci(f1[policies[0]], f1[p]) for p in policies[1:]},
         "per_seed_f1": {**f1, "ego": ego_f1},
+        "comparisons": comparisons({**f1, "ego": ego_f1}),
     }
+
+
+COMPARISONS: tuple[tuple[str, str], ...] = (
+    ("oracle", "anti-oracle"),
+    ("proposed", "random"),
+    ("proposed", "proximity"),
+    ("random", "proximity"),
+    ("proposed", "coverage"),
+    ("oracle", "proposed"),
+    ("proposed", "anti-oracle"),
+    ("proposed", "ego"),
+    ("proposed", "proposed-paper"),
+    ("exact", "proposed"),
+)
+"""The family of paired F1 comparisons (a - b); those whose policies a table has are tested
+and Holm-corrected together."""
+
+
+def comparisons(f1: dict[str, list[float | None]]) -> dict[str, Any]:
+    """Paired F1 differences (mean, 95 % CI, p) per comparison, with Holm-adjusted p-values
+    over the family present (``p_holm``) and whether each holds at 5 % after it."""
+    out = {f"{a} - {b}": paired_test(f1[a], f1[b]) for a, b in COMPARISONS if a in f1 and b in f1}
+    adj = holm({k: v["p"] for k, v in out.items()})
+    for k, v in out.items():
+        v["p_holm"] = adj[k]
+        v["significant_holm_5pct"] = adj[k] is not None and adj[k] < 0.05
+    return out
 
 
 def selection_tables(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -275,6 +303,7 @@ def build_tables(results: list[dict[str, Any]], tx_power_dbm: float = 23.0) -> d
     tables: dict[str, Any] = {
         "table1": table1(results),
         "table2": policy_table(results, "table2", TABLE2_POLICIES),
+        "table2_scene": policy_table(results, "table2_scene", TABLE2_POLICIES),
         "objective": policy_table(results, "objective", OBJECTIVE_POLICIES),
         "selection": selection_tables(results),
         "snapshot": snapshot_table(results),

@@ -22,17 +22,22 @@ TABLE1_OVERRIDES: dict[str, Any] = {
     "radio.ideal": True,
     "episode.share": "detections",
 }
-TABLE2_POLICIES = ("proposed", "random", "proximity")
+TABLE2_POLICIES = ("proposed", "random", "proximity", "coverage", "oracle", "anti-oracle")
+"""Table 2's policies (the ego alone comes from the same episodes' ``ego_only`` block)."""
+TABLE2_SCENES = ("foggy_highway", "table2")
+"""Table 2 runs on the default scene (group ``table2``) and on the ``table2`` scene, where the
+nearest volunteers have short visual ranges (group ``table2_scene``)."""
 TABLE2_OVERRIDES: dict[str, Any] = {
-    # Table 2: channel errors applied to the shared images (helpers send JPEG frames; a lost
-    # packet masks its stripe); N = 6, M = 2 keeps the per-packet radio simulation affordable
+    # Table 2, end to end: fog, N = 10 volunteers, M = 3 helpers, C-V2X errors, detections
+    # shared (late fusion), as the scenes define them
     "weather.fog_mor_m": FOG_MOR_M,
-    "cp.volunteers": 6,
-    "cp.select": 2,
+    "cp.volunteers": 10,
+    "cp.select": 3,
     "radio.ideal": False,
-    "episode.share": "frames",
+    "episode.share": "detections",
 }
-OBJECTIVE_POLICIES = ("proposed", "exact", "coverage", "random", "proximity")
+OBJECTIVE_POLICIES = ("proposed", "proposed-paper", "exact", "coverage", "proximity")
+"""The effective-range objective (proposed, exact) against the paper's exact f2."""
 OBJECTIVE_OVERRIDES: dict[str, Any] = {
     # the coverage-aware objective vs the paper's, end to end (late fusion, imperfect radio)
     "weather.fog_mor_m": FOG_MOR_M,
@@ -118,7 +123,7 @@ FULL = Plan(
     name="full",
     table1_seeds=30,
     table1_steps=100,
-    table2_seeds=20,
+    table2_seeds=30,
     table2_steps=100,
     objective_seeds=20,
     objective_steps=100,
@@ -147,22 +152,33 @@ def build_plan(quick: bool, seeds: int | None = None) -> Plan:
 def tasks_for(plan: Plan) -> list[dict[str, Any]]:
     """Every task of the plan, the slowest (frame-sharing episodes) first."""
     tasks: list[dict[str, Any]] = []
+    # one task per (scene, seed) plays every policy on it, so the policies share the seed's
+    # detector outputs (a camera frame and its detections do not depend on the policy)
     for s in range(plan.table2_seeds):
-        for pol in TABLE2_POLICIES:
-            ov = {**TABLE2_OVERRIDES, "episode.policy": pol, "episode.steps": plan.table2_steps}
+        for scene, group in zip(TABLE2_SCENES, ("table2", "table2_scene"), strict=True):
+            ov = {**TABLE2_OVERRIDES, "episode.steps": plan.table2_steps}
             tasks.append(
-                {"kind": "episode", "group": "table2", "label": pol, "seed": s, "overrides": ov}
+                {
+                    "kind": "episode_group",
+                    "group": group,
+                    "scene": scene,
+                    "labels": list(TABLE2_POLICIES),
+                    "seed": s,
+                    "overrides": ov,
+                }
             )
     for s in range(plan.objective_seeds):
-        for pol in OBJECTIVE_POLICIES:
-            ov = {
-                **OBJECTIVE_OVERRIDES,
-                "episode.policy": pol,
-                "episode.steps": plan.objective_steps,
+        ov = {**OBJECTIVE_OVERRIDES, "episode.steps": plan.objective_steps}
+        tasks.append(
+            {
+                "kind": "episode_group",
+                "group": "objective",
+                "scene": "foggy_highway",
+                "labels": list(OBJECTIVE_POLICIES),
+                "seed": s,
+                "overrides": ov,
             }
-            tasks.append(
-                {"kind": "episode", "group": "objective", "label": pol, "seed": s, "overrides": ov}
-            )
+        )
     for s in range(plan.table1_seeds):
         ov = {**TABLE1_OVERRIDES, "episode.steps": plan.table1_steps}
         tasks.append(
@@ -249,9 +265,26 @@ def run_tasks(
     """
     from mavsim.app.engines import run_tasks as run_on_engine
 
-    return run_on_engine(
-        tasks, TASK_FN, engine=engine, workers=workers, on_done=on_done, address=address
+    return flatten(
+        run_on_engine(
+            tasks, TASK_FN, engine=engine, workers=workers, on_done=on_done, address=address
+        )
     )
+
+
+def flatten(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Episode-group results as one ``episode`` result per policy (the tables' input)."""
+    flat: list[dict[str, Any]] = []
+    for r in results:
+        t = r["task"]
+        if t["kind"] != "episode_group":
+            flat.append(r)
+            continue
+        for label, res in r["result"]["episodes"].items():
+            task = {k: v for k, v in t.items() if k != "labels"}
+            task.update(kind="episode", label=label)
+            flat.append({"task": task, "result": res, "wall_s": res["episode_wall_s"]})
+    return flat
 
 
 def run_plan(

@@ -51,3 +51,33 @@ def fmt_ci(block: dict[str, Any], spec: str = ".3f") -> str:
     if block.get("ci95") is None:
         return format(block["mean"], spec)
     return f"{format(block['mean'], spec)} ± {format(block['ci95'], spec)}"
+
+
+def paired_test(a: list[float | None], b: list[float | None]) -> dict[str, Any]:
+    """``paired_diff_ci(a, b)`` with the two-sided paired t-test's p-value (``p``; None with
+    fewer than two pairs or no spread)."""
+    out = paired_diff_ci(a, b)
+    d = [
+        float(x) - float(y)
+        for x, y in zip(a, b, strict=True)
+        if x is not None and y is not None and math.isfinite(x) and math.isfinite(y)
+    ]
+    p = None
+    if len(d) >= 2 and float(np.std(d)) > 0:
+        p = float(stats.ttest_1samp(d, 0.0).pvalue)
+    elif len(d) >= 2:
+        p = 0.0 if d[0] != 0 else 1.0
+    return {**out, "p": p}
+
+
+def holm(pvalues: dict[str, float | None]) -> dict[str, float | None]:
+    """Holm-Bonferroni adjusted p-values over a family (None entries stay None): sort
+    ascending, p_(i) * (m - i + 1), running maximum, capped at 1."""
+    named = sorted(((p, k) for k, p in pvalues.items() if p is not None), key=lambda x: x[0])
+    m = len(named)
+    out: dict[str, float | None] = dict.fromkeys(pvalues)
+    running = 0.0
+    for i, (p, k) in enumerate(named):
+        running = max(running, min(1.0, p * (m - i)))
+        out[k] = running
+    return out

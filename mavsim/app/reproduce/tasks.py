@@ -57,6 +57,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     kind = task["kind"]
     fn = {
         "episode": _episode,
+        "episode_group": _episode_group,
         "selection": _selection,
         "snapshot": _snapshot,
         "solvers": _solvers,
@@ -81,14 +82,69 @@ def _detector(path: str) -> Any:
     return _DETECTORS[path]
 
 
-def _episode(task: dict[str, Any]) -> dict[str, Any]:
+class CachedDetector:
+    """A detector that answers an image it has seen (same bytes, same blur) from memory.
+
+    A frame is a pure function of the world, the camera and the time, not of the policy, so
+    the policies of one (scene, seed) group see the same frames: their detections are
+    computed once. Misses are detected in one batch; the cache is cleared per group."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.uses_blur = bool(getattr(inner, "uses_blur", False))
+        self._memo: dict[bytes, Any] = {}
+        self.hits = self.misses = 0
+
+    def clear(self) -> None:
+        self._memo.clear()
+
+    @staticmethod
+    def _key(image: np.ndarray, blur: float | None) -> bytes:
+        import hashlib
+
+        h = hashlib.blake2b(np.ascontiguousarray(image).tobytes(), digest_size=16)
+        h.update(repr((image.shape, str(image.dtype), blur)).encode())
+        return h.digest()
+
+    def detect(self, images: list[np.ndarray], blur_px: list[float] | None = None) -> list[Any]:
+        blurs = list(blur_px) if blur_px is not None else [None] * len(images)
+        keys = [self._key(im, b) for im, b in zip(images, blurs, strict=True)]
+        miss = [i for i, k in enumerate(keys) if k not in self._memo]
+        if miss:
+            batch = [images[i] for i in miss]
+            if self.uses_blur and blur_px is not None:
+                got = self.inner.detect(batch, blur_px=[blurs[i] for i in miss])
+            else:
+                got = self.inner.detect(batch)
+            for i, d in zip(miss, got, strict=True):
+                self._memo[keys[i]] = d
+        self.misses += len(miss)
+        self.hits += len(images) - len(miss)
+        return [self._memo[k] for k in keys]
+
+
+def _episode_group(task: dict[str, Any]) -> dict[str, Any]:
+    """Every policy of ``labels`` on one (scene, seed), in order, sharing detections."""
+    from mavsim.scene import load_scene
+
+    base = load_scene(task.get("scene", "foggy_highway"), {"seed": int(task["seed"])})
+    cached = CachedDetector(_detector(base.episode.agents.detector))
+    out: dict[str, Any] = {}
+    for label in task["labels"]:
+        sub = {**task, "overrides": {**task["overrides"], "episode.policy": label}}
+        out[label] = _episode(sub, cached)
+    cached.clear()
+    return {"episodes": out}
+
+
+def _episode(task: dict[str, Any], detector: Any = None) -> dict[str, Any]:
     from mavsim.app.episode import Episode
     from mavsim.scene import load_scene
 
     overrides = dict(task["overrides"])
     overrides["seed"] = int(task["seed"])
     scene = load_scene(task.get("scene", "foggy_highway"), overrides)
-    det = _detector(scene.episode.agents.detector)
+    det = detector if detector is not None else _detector(scene.episode.agents.detector)
     res = Episode(scene, detector=det).run()
     s = res.summary
     keep = (
@@ -107,8 +163,9 @@ def _episode(task: dict[str, Any]) -> dict[str, Any]:
         "energy_j",
         "lost_messages_by_cause",
         "helpers_used",
+        "truth",
     )
-    out = {k: s[k] for k in keep}
+    out = {k: s.get(k) for k in keep}
     out["selected"] = [sel["selected"] for sel in s["selections"]]
     out["objective"] = [sel["objective"] for sel in s["selections"]]
     out["episode_wall_s"] = res.wall_s
