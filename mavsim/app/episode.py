@@ -171,7 +171,7 @@ class Episode:
         views: dict[str, dict[str, np.ndarray]] = {}
         flags = []
         for a in env.possible_agents:
-            frame = env.frame(a)
+            frame = env.frames.get(a) or env.truth_frame(a)
             idx, ok = view_visible(frame, ct)
             views[a] = {"index": idx, "ok": ok, "boxes": frame.pedestrians.box_xyxy_px}
             flags.append((idx, ok))

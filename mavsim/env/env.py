@@ -231,6 +231,16 @@ class CooperativePerceptionEnv(ParallelEnv):
             self.frames[agent] = f
         return f
 
+    def truth_frame(self, agent: str) -> Frame:
+        """``agent``'s camera frame at the current step for ground truth, rendered without
+        keeping it (``frame`` keeps what it renders, and the env's own use of its frames must
+        not depend on whether the score looked)."""
+        f = self.frames.get(agent)
+        if f is not None:
+            return f
+        assert self.world is not None
+        return self._renderer.render_vehicle(self._vehicle[agent], self.t_s)
+
     def vehicle_of(self, agent: str) -> int:
         return self._vehicle[agent]
 
