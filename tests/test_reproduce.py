@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from mavsim.app.reproduce import reproduce_command
 from mavsim.app.reproduce.aggregate import allocation_tables, selection_tables, table1
 from mavsim.app.reproduce.command import run_reproduction
-from mavsim.app.reproduce.plan import QUICK, TABLE1_OVERRIDES, build_plan
+from mavsim.app.reproduce.plan import QUICK, TABLE1_OVERRIDES, TABLE2_POLICIES, build_plan
 from mavsim.app.reproduce.stats import mean_ci, paired_diff_ci
 from mavsim.app.reproduce.tasks import run_task
 from mavsim.errors import UserError
@@ -195,7 +195,13 @@ def test_tiny_reproduction_writes_every_output(tmp_path):
         assert (tmp_path / f).stat().st_size > 0, f
     tables = json.loads((tmp_path / "tables.json").read_text())
     assert tables["table1"]["seeds"] == [0, 1]
-    assert set(tables["table2"]["policies"]) == {"proposed", "random", "proximity"}
+    t2 = tables["table2"]
+    assert set(t2["policies"]) == set(TABLE2_POLICIES) >= {"oracle", "anti-oracle"}
+    assert tables["table2_scene"]["seeds"] == [0, 1]
+    assert set(t2["per_seed_f1"]) == {*TABLE2_POLICIES, "ego"}
+    assert {"mean", "ci95", "lo", "hi", "n"} <= set(t2["policies"]["oracle"]["f1"])
+    assert "oracle - anti-oracle" in t2["comparisons"]
+    assert "p_holm" in t2["comparisons"]["oracle - anti-oracle"]
     assert tables["meta"]["ci_method"].startswith("Student t")
     pdr = tables["pdr"]["monte_carlo"]["pdr"]
     assert all(0.0 <= b["mean"] <= 1.0 for b in pdr)

@@ -33,6 +33,7 @@ EXACT_MAX_SUBSETS = 252  # C(10, 5)
 GRANT_DELAY_STEPS = 2
 _PROBES: dict[str, list[_ProbeStep]] = {}
 _PROBE_CACHE_MAX = 8
+_MEMOS: dict[str, dict[tuple[int, tuple[str, ...]], dict[tuple[str, ...], float]]] = {}
 
 
 @dataclass
@@ -120,10 +121,16 @@ def _f1(c: tuple[int, int, int]) -> float:
 
 
 def best_subset(
-    steps: list[_ProbeStep], names: tuple[str, ...], m: int, fusion: str, maximise: bool
+    steps: list[_ProbeStep],
+    names: tuple[str, ...],
+    m: int,
+    fusion: str,
+    maximise: bool,
+    memo: dict[tuple[str, ...], float] | None = None,
 ) -> tuple[tuple[str, ...], float, str]:
     """The M of ``names`` with the highest (``maximise``) or lowest pooled F1 over ``steps``;
-    returns (helpers, F1, "exact" or "greedy")."""
+    returns (helpers, F1, "exact" or "greedy"). ``memo`` keeps each subset's F1 (the oracle
+    and the anti-oracle of one window share it)."""
     sign = 1.0 if maximise else -1.0
     m = min(m, len(names))
     if m <= 0:
@@ -131,7 +138,13 @@ def best_subset(
     if math.comb(len(names), m) <= EXACT_MAX_SUBSETS:
         best, best_v = (), -math.inf
         for sub in itertools.combinations(names, m):
-            v = sign * _f1(_counts(steps, sub, fusion))
+            if memo is not None and sub in memo:
+                f = memo[sub]
+            else:
+                f = _f1(_counts(steps, sub, fusion))
+                if memo is not None:
+                    memo[sub] = f
+            v = sign * f
             if v > best_v:
                 best, best_v = sub, v
         return best, sign * best_v, "exact"
@@ -148,6 +161,10 @@ def hindsight_schedule(scene: Scene, detector: Any, maximise: bool) -> dict[int,
     cam = scene.camera
     _DEPTH[0] = 1.0 / (cam.focal_px * cam.mount_height_m)
     steps = _probe(scene, detector)
+    key = probe_scene(scene).model_dump_json()
+    memos = _MEMOS.setdefault(key, {})
+    if len(_MEMOS) > _PROBE_CACHE_MAX:
+        _MEMOS.pop(next(iter(_MEMOS)))
     interval = max(1, round(scene.cp.interval_s / scene.cp.dt_s))
     by_k = {st.k: st for st in steps}
     out: dict[int, tuple[str, ...]] = {}
@@ -157,8 +174,9 @@ def hindsight_schedule(scene: Scene, detector: Any, maximise: bool) -> dict[int,
         lo = st.k + GRANT_DELAY_STEPS
         window = [by_k[k] for k in range(lo, lo + interval) if k in by_k]
         names = st.candidates or tuple(f"vehicle_{i + 1}" for i in range(scene.cp.volunteers))
+        memo = memos.setdefault((st.k, names), {})
         chosen, _f, _how = best_subset(
-            window, names, scene.cp.select, scene.episode.fusion, maximise
+            window, names, scene.cp.select, scene.episode.fusion, maximise, memo
         )
         out[st.k] = chosen
     return out

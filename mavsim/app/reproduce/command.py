@@ -43,7 +43,7 @@ def _csv_rows(tables: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
     out["table1"] = [
         rec("table1", c, "", m, b) for c, ms in t1.get("columns", {}).items() for m, b in ms.items()
     ]
-    for name in ("table2", "objective"):
+    for name in ("table2", "table2_scene", "objective"):
         t = tables[name]
         rows = [rec(name, "ego alone", "", m, b) for m, b in t.get("ego_only", {}).items()]
         for p, ms in t.get("policies", {}).items():
@@ -131,13 +131,18 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
             f"{fmt_ci(ms['best_iou'])} | {fmt_ci(ms['recall'])} | {fmt_ci(ms['f1'])} | "
             f"{_paper(t1['paper'].get(c))} |"
         )
-    for name in ("table2", "objective"):
+    titles = {
+        "table2": "table2 (default scene)",
+        "table2_scene": "table2 (table2 scene)",
+        "objective": "objective",
+    }
+    for name in ("table2", "table2_scene", "objective"):
         t = tables[name]
         if not t.get("seeds"):
             continue
         lines += [
             "",
-            f"| {name} | IoU (TP) | IoU over truths | best IoU (IoU_s) | recall | F1 | "
+            f"| {titles[name]} | ego IoU (TP) | IoU over truths | IoU_s | recall | F1 | "
             "F1 gain vs ego | PDR | helpers delivering | paper |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
@@ -154,6 +159,17 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
                 f"{fmt_ci(t['helpers_delivering'][p], '.1f')} | "
                 f"{_paper(t.get('paper', {}).get(p))} |"
             )
+        comp = t.get("comparisons", {})
+        if comp:
+            lines += [
+                "",
+                f"| {titles[name]}: paired F1 difference | mean ± 95 % CI | p | p (Holm) |",
+                "|---|---|---|---|",
+            ]
+            for k, v in comp.items():
+                p_raw = "-" if v["p"] is None else f"{v['p']:.3g}"
+                p_adj = "-" if v["p_holm"] is None else f"{v['p_holm']:.3g}"
+                lines.append(f"| {k} | {fmt_ci(v)} | {p_raw} | {p_adj} |")
     if not full:
         return "\n".join(lines) + "\n"
     sel = tables["selection"]

@@ -66,13 +66,15 @@ def fig_table1(t: dict[str, Any], out: Path) -> Path:
     return _save(fig, out, "table1")
 
 
-def fig_table2(t: dict[str, Any], out: Path) -> Path:
+def fig_table2(t: dict[str, Any], out: Path, name: str = "table2", scene: str = "default") -> Path:
     """Table 2 as bars (cooperative metrics per selection policy)."""
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = plt.subplots(figsize=(8, 3.6))
     groups = {"ego alone": t["ego_only"], **t["policies"]}
     _bars(ax, list(groups), groups, t.get("paper"))
-    ax.set_title(f"Table 2 analog: shared frames, C-V2X errors, {len(t['seeds'])} seeds")
-    return _save(fig, out, "table2")
+    ax.set_title(
+        f"Table 2 analog ({scene} scene): BEV, C-V2X errors, {len(t['seeds'])} seeds", fontsize=9
+    )
+    return _save(fig, out, name)
 
 
 def fig_objective_f1(t: dict[str, Any], out: Path) -> Path:
@@ -247,6 +249,8 @@ def write_figures(tables: dict[str, Any], out: Path) -> list[Path]:
         paths.append(fig_table1(tables["table1"], out))
     if tables["table2"].get("seeds"):
         paths.append(fig_table2(tables["table2"], out))
+    if tables.get("table2_scene", {}).get("seeds"):
+        paths.append(fig_table2(tables["table2_scene"], out, "table2_scene", "table2"))
     if tables["objective"].get("seeds"):
         paths.append(fig_objective_f1(tables["objective"], out))
     if tables["selection"]:
