@@ -11,7 +11,7 @@ METRICS: tuple[str, ...] = (
     "cooperative.f1",
     "cooperative.recall",
     "cooperative.precision",
-    "cooperative.mean_iou",
+    "cooperative.ap",
     "ego_only.f1",
     GAIN,
     "packet_delivery_ratio",
