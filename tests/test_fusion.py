@@ -252,7 +252,20 @@ def test_from_message_defaults_and_labels():
 # ---------------------------------------------------------------------------- real renders
 @pytest.fixture(scope="module")
 def clear_world():
-    scene = load_scene("foggy_highway", {"weather": {"fog_mor_m": None}})
+    # the default scene as it was when the views below were picked (issue 27 changed its
+    # pedestrians, traffic and incidents; the vehicle indices are this world's)
+    scene = load_scene(
+        "foggy_highway",
+        {
+            "weather": {"fog_mor_m": None},
+            "pedestrians.count": 12,
+            "pedestrians.interval_m": [15.0, 250.0],
+            "traffic.speed": {"mean_mps": 27.0, "std_mps": 3.0, "min_mps": 20.0, "max_mps": 33.0},
+            "traffic.types.car.share": 0.65,
+            "traffic.types.truck.share": 0.15,
+            "incidents": [],
+        },
+    )
     world = World.from_scene(scene)
     return world, Renderer(world, seeding.rng_for(scene.seed, "render"))
 
