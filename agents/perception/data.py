@@ -57,7 +57,17 @@ class LabelledFrame:
 @lru_cache(maxsize=1)
 def _base_scene() -> dict[str, Any]:
     path = resolve_scene_path("foggy_highway")
-    return yaml.safe_load(path.read_text())
+    base = yaml.safe_load(path.read_text())
+    # the detector's data keeps the default scene as it was trained and evaluated on: issue 27
+    # changed the default episode's traffic (speeds, trucks) and added a stopped-vehicle
+    # incident; its frames (and the model card's numbers) must not move with that
+    base["traffic"]["speed"] = {"mean_mps": 27.0, "std_mps": 3.0, "min_mps": 20.0, "max_mps": 33.0}
+    base["traffic"]["types"]["car"]["share"] = 0.65
+    base["traffic"]["types"]["truck"]["share"] = 0.15
+    base["incidents"] = []
+    base["pedestrians"]["count"] = 12
+    base["pedestrians"]["interval_m"] = [15.0, 250.0]
+    return base
 
 
 def scene_overrides(rng: np.random.Generator, fog_mor_m: float | None) -> dict[str, Any]:
