@@ -29,6 +29,12 @@ SHORT: dict[str, list[str] | str] = {
         "run", "winding_road", "--policy", "random", "--seed", "3", "--steps", "30",
         "--out", "recordings/winding.rrd", "--quiet",
     ],
+    "mavsim run --policy oracle --steps 60 --no-record": [
+        "run", "--policy", "oracle", "--steps", "6", "--no-record", "--quiet",
+    ],
+    "mavsim run table2 --policy proximity --no-record": [
+        "run", "table2", "--policy", "proximity", "--steps", "2", "--no-record", "--quiet",
+    ],
     "mavsim run --set weather.fog_mor_m=40 --set episode.share=frames --no-record": [
         "run", "--set", "weather.fog_mor_m=40", "--set", "episode.share=frames",
         "--no-record", "--steps", "2", "--quiet",
