@@ -110,7 +110,7 @@ episode:                          # one run of `mavsim run`
   pose_noise_m: 0.0               # m, std of a helper's position error (back-projection)
   pose_noise_deg: 0.0             # deg, std of a helper's heading error
   transport: inprocess            # inprocess | zenoh (loopback peer)
-  agents:                         # classes by import path package.module:Class
-    ego: agents.behaviour.ego:EgoAgent
-    helper: agents.behaviour.helper:HelperAgent
-    detector: agents.perception.centernet:TinyCenterNetDetector
+  agents:                         # classes by registered name (entry points)
+    ego: ego
+    helper: helper
+    detector: tiny_centernet
