@@ -257,6 +257,9 @@ def fuse_batchnorm(model: TinyCenterNet) -> TinyCenterNet:
 
 
 PRECISIONS = ("auto", "fp32", "bf16")
+# inference backends: "onnx" (ONNX Runtime, the default: agents/perception/onnx_backend.py, the
+# glue in numpy: glue.py) and "torch" (the training framework's eager modules)
+BACKENDS = ("onnx", "torch")
 
 
 def bf16_supported() -> bool:
@@ -301,9 +304,15 @@ class TinyCenterNetDetector(Detector):
         refine_passes: passes of the refiner over each box (``refine.refine_cascade``: the
             second reads a window centred on the first's box); 1 is the single pass of
             earlier versions. None: ``refine.REFINE_PASSES`` (2).
+        backend: ``"onnx"`` (ONNX Runtime: the networks exported once per weights file into
+            a cache, ``onnx_backend``; the work between the calls in numpy for the whole batch,
+            ``glue``; float32 on every CPU) or ``"torch"`` (eager torch, float32 or bf16). Both
+            give the same boxes to float rounding. None: the class's ``default_backend``
+            (``"onnx"``).
     """
 
     default_precision = "auto"
+    default_backend = "onnx"
     default_weights: Path = WEIGHTS_PATH
     default_refiner_weights: Path | None = None
 
@@ -318,11 +327,17 @@ class TinyCenterNetDetector(Detector):
         refine: bool | None = None,
         refiner_weights: str | os.PathLike[str] | None = None,
         refine_passes: int | None = None,
+        backend: str | None = None,
     ) -> None:
         super().__init__(score_threshold, nms_iou)
         precision = precision or self.default_precision
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        backend = backend or self.default_backend
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "onnx" and precision == "bf16":
+            raise ValueError("precision bf16 needs backend torch (the onnx backend is float32)")
         refine_passes = REFINE_PASSES if refine_passes is None else refine_passes
         if (
             isinstance(refine_passes, bool)
@@ -346,6 +361,9 @@ class TinyCenterNetDetector(Detector):
                 )
         if refine and refiner is None:
             raise WeightsError(f"{weights}: no box refiner in this weights file (refine=True)")
+        self.backend = backend
+        self.weights = Path(weights)
+        self.refiner_weights = Path(refiner_weights) if refiner_weights is not None else None
         self.model = fuse_batchnorm(model).to(memory_format=torch.channels_last)
         self.refiner = (
             fuse_refiner(refiner) if refiner is not None and refine is not False else None
@@ -353,11 +371,18 @@ class TinyCenterNetDetector(Detector):
         self.uses_blur = self.refiner is not None and self.refiner.blur_input
         self.threads = threads
         if precision == "auto":
-            precision = "bf16" if bf16_supported() else "fp32"
+            precision = "bf16" if bf16_supported() and backend == "torch" else "fp32"
         self.precision = precision
         self.split_batch = split_batch
         self._pool: ThreadPoolExecutor | None = None
         self._pool_size = 0
+        self._ort_dense = self._ort_refiner = None
+        if backend == "onnx":
+            from agents.perception.onnx_backend import load_net
+
+            self._ort_dense = load_net(self.weights, "dense")
+            if self.refiner is not None:
+                self._ort_refiner = load_net(self.refiner_weights or self.weights, "refiner")
 
     def _workers(self, workers: int) -> ThreadPoolExecutor | None:
         """A pool of at least ``workers`` threads (None for fewer than two)."""
@@ -377,7 +402,75 @@ class TinyCenterNetDetector(Detector):
         ):
             return self.model(x).float()
 
+    def _kernel(self, batch: np.ndarray, blur_px: np.ndarray | None) -> np.ndarray | None:
+        """Each frame's blur kernel length for a refiner that takes it: the camera's where
+        given, else estimated from the pixels (None for a refiner without blur input)."""
+        if self.refiner is None or not self.refiner.blur_input:
+            return None
+        if blur_px is None:
+            return estimate_blur_px(batch)
+        unknown = np.isnan(blur_px)
+        kernel = blur_kernel_px(np.where(unknown, 0.0, blur_px))
+        if unknown.any():
+            kernel[unknown] = estimate_blur_px(batch[unknown])
+        return kernel
+
+    def _final(self, boxes: list[np.ndarray], scores: list[np.ndarray]) -> list[Detections]:
+        """Refined boxes -> those at the threshold, through NMS again, per image."""
+        results = []
+        for b, s in zip(boxes, scores, strict=True):
+            # decoded down to the candidate cut: drop what is still under the threshold (a
+            # refined score that stayed low, or a tall box the refiner does not touch)
+            keep = s >= self.score_threshold
+            b, s = b[keep], s[keep]
+            # NMS again: refined boxes of one pedestrian now overlap, rescored in a new order
+            kept = nms_xyxy(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
+            results.append(Detections(b[kept], s[kept], np.zeros(kept.size, np.int64)))
+        return results
+
+    def _detect_onnx_part(self, batch: np.ndarray, kernel: np.ndarray | None) -> list[Detections]:
+        """The whole ONNX Runtime path for a part of a batch on this thread (one intra-op
+        thread: each image's boxes do not depend on the part it is in)."""
+        from agents.perception import glue
+
+        n, h, w, _ = batch.shape
+        assert self._ort_dense is not None
+        out = self._ort_dense(glue.to_input(batch))
+        if self.refiner is None or self._ort_refiner is None:
+            return glue.decode(out, self.score_threshold, self.nms_iou, h, w)
+        candidate_iou = max(self.nms_iou, CANDIDATE_NMS_IOU)
+        dets = glue.decode(out, candidate_threshold(self.score_threshold), candidate_iou, h, w)
+        boxes, scores = glue.refine_cascade(
+            self._ort_refiner,
+            batch,
+            [d.boxes_xyxy_px for d in dets],
+            [d.scores for d in dets],
+            np.ones(n, np.float32) if kernel is None else kernel,
+            self.refiner.blur_input,
+            self.refine_passes,
+            candidate_iou,
+        )
+        return self._final(boxes, scores)
+
+    def _detect_onnx(self, batch: np.ndarray, kernel: np.ndarray | None) -> list[Detections]:
+        """A batch as one part per thread (``threads``, else torch's thread count), each part
+        through the whole path (``_detect_onnx_part``) on its own Python thread: ONNX Runtime
+        and most of numpy's array work release the GIL."""
+        n = batch.shape[0]
+        workers = min(self.threads or torch.get_num_threads(), n) if self.split_batch else 1
+        pool = self._workers(workers)
+        if pool is None:
+            return self._detect_onnx_part(batch, kernel)
+        parts = np.array_split(np.arange(n), workers)
+        outs = pool.map(
+            lambda idx: self._detect_onnx_part(batch[idx], None if kernel is None else kernel[idx]),
+            parts,
+        )
+        return [d for part in outs for d in part]
+
     def _detect(self, batch: np.ndarray, blur_px: np.ndarray | None = None) -> list[Detections]:
+        if self.backend == "onnx":
+            return self._detect_onnx(batch, self._kernel(batch, blur_px))
         if self.threads:
             torch.set_num_threads(self.threads)
         n, h, w, _ = batch.shape
@@ -410,15 +503,7 @@ class TinyCenterNetDetector(Detector):
         # a looser NMS first: two pedestrians' candidates may overlap until they are refined
         candidate_iou = max(self.nms_iou, CANDIDATE_NMS_IOU)
         dets = decode(out, candidate_threshold(self.score_threshold), candidate_iou, h, w)
-        kernel = None
-        if self.refiner.blur_input:  # the camera's blur where given, else estimated from pixels
-            if blur_px is None:
-                kernel = estimate_blur_px(batch)
-            else:
-                unknown = np.isnan(blur_px)
-                kernel = blur_kernel_px(np.where(unknown, 0.0, blur_px))
-                if unknown.any():
-                    kernel[unknown] = estimate_blur_px(batch[unknown])
+        kernel = self._kernel(batch, blur_px)
         boxes, scores = refine_cascade(
             self.refiner,
             x,
@@ -431,16 +516,14 @@ class TinyCenterNetDetector(Detector):
             self.refine_passes,
             candidate_iou,
         )
-        results = []
-        for b, s in zip(boxes, scores, strict=True):
-            # decoded down to the candidate cut: drop what is still under the threshold (a
-            # refined score that stayed low, or a tall box the refiner does not touch)
-            keep = s >= self.score_threshold
-            b, s = b[keep], s[keep]
-            # NMS again: refined boxes of one pedestrian now overlap, rescored in a new order
-            kept = nms_xyxy(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
-            results.append(Detections(b[kept], s[kept], np.zeros(kept.size, np.int64)))
-        return results
+        return self._final(boxes, scores)
+
+
+class TinyCenterNetTorchDetector(TinyCenterNetDetector):
+    """``TinyCenterNetDetector`` on the torch backend (eager torch; bf16 where the CPU runs it
+    natively): name it in a scene's ``agents.detector`` to run the networks as they train."""
+
+    default_backend = "torch"
 
 
 class TinyCenterNetFp32Detector(TinyCenterNetDetector):

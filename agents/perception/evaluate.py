@@ -150,6 +150,11 @@ def _bootstrap_ap_ci(
     return [round(float(lo), 4), round(float(hi), 4)]
 
 
+def ci_half_width(ci: list[float] | None) -> float | None:
+    """Half the width of an ``ap50_ci95`` interval (None stays None)."""
+    return None if ci is None else round((ci[1] - ci[0]) / 2, 4)
+
+
 def evaluate(
     frames: list[LabelledFrame],
     detections: list[Detections],
@@ -179,6 +184,7 @@ def evaluate(
         if ci and groups is not None:
             rng = np.random.default_rng(BOOTSTRAP_SEED)
             out["ap50_ci95"] = _bootstrap_ap_ci(per_frame, np.asarray(groups), rng)
+            out["ap50_ci95_half_width"] = ci_half_width(out["ap50_ci95"])
         return out
 
     out = run(0.0, float("inf"), ci=True)
@@ -200,30 +206,44 @@ def evaluate_detector(
     so that AP sees the whole precision-recall curve; the operating point is its own threshold.
     Each frame's camera blur (``LabelledFrame.blur_px``) is passed with it, as in an episode.
     """
+    return evaluate_detectors({"_": detector}, seeds, views, batch, fogs)["_"]
+
+
+def evaluate_detectors(
+    detectors: dict,
+    seeds: list[int],
+    views: int = 10,
+    batch: int = 11,
+    fogs: dict[str, float | None] | None = None,
+) -> dict[str, dict]:
+    """``evaluate_detector`` for several detectors on the same frames, each fog's frames
+    rendered once: name -> report."""
     from agents.perception.data import EVAL_FOGS, evaluation_set
     from mavsim.scene import parse_scene
 
     focal_px = parse_scene({}).camera.focal_px
-    operating = detector.score_threshold
-    report = {}
-    try:
-        detector.score_threshold = min(operating, AP_SCORE_FLOOR)
-        for name, mor in (fogs or EVAL_FOGS).items():
-            per_seed = [evaluation_set([s], mor, views) for s in seeds]
-            frames = [f for fs in per_seed for f in fs]
-            groups = [s for s, fs in zip(seeds, per_seed, strict=True) for _ in fs]
+    reports: dict[str, dict] = {name: {} for name in detectors}
+    for fog, mor in (fogs or EVAL_FOGS).items():
+        per_seed = [evaluation_set([s], mor, views) for s in seeds]
+        frames = [f for fs in per_seed for f in fs]
+        groups = [s for s, fs in zip(seeds, per_seed, strict=True) for _ in fs]
+        for name, detector in detectors.items():
+            operating = detector.score_threshold
             dets: list[Detections] = []
-            for i in range(0, len(frames), batch):
-                part = frames[i : i + batch]
-                # the camera's blur goes with its frames, as in an episode (metadata, not labels)
-                dets += detector.detect(
-                    np.stack([f.image for f in part]), blur_px=[f.blur_px for f in part]
-                )
-            report[name] = {
+            try:
+                detector.score_threshold = min(operating, AP_SCORE_FLOOR)
+                for i in range(0, len(frames), batch):
+                    part = frames[i : i + batch]
+                    # the camera's blur goes with its frames, as in an episode (metadata)
+                    dets += detector.detect(
+                        np.stack([f.image for f in part]), blur_px=[f.blur_px for f in part]
+                    )
+            finally:
+                detector.score_threshold = operating
+            reports[name][fog] = {
                 "fog_mor_m": mor,
                 "frames": len(frames),
+                "scenes": len(seeds),
                 **evaluate(frames, dets, operating, focal_px, groups),
             }
-    finally:
-        detector.score_threshold = operating
-    return report
+    return reports
