@@ -435,7 +435,9 @@ def test_precision_choice() -> None:
     from agents.perception.centernet import bf16_supported
 
     assert TinyCenterNetFp32Detector().precision == "fp32"
-    assert TinyCenterNetDetector().precision == ("bf16" if bf16_supported() else "fp32")
+    assert TinyCenterNetDetector().precision == "fp32"  # the onnx backend: float32 everywhere
+    native = "bf16" if bf16_supported() else "fp32"
+    assert TinyCenterNetDetector(backend="torch").precision == native
     with pytest.raises(ValueError, match="precision must be one of"):
         TinyCenterNetDetector(precision="fp16")
 
@@ -455,7 +457,8 @@ def test_bf16_needs_native_support(monkeypatch, amx: bool, avx512_bf16: bool, na
     monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True)
     assert bf16_supported() is native
     expected = "bf16" if native else "fp32"
-    assert TinyCenterNetDetector().precision == expected
+    assert TinyCenterNetDetector(backend="torch").precision == expected
+    assert TinyCenterNetDetector().precision == "fp32"  # onnx: float32 on every CPU
 
 
 def test_nms_matches_the_textbook_loop() -> None:
@@ -684,13 +687,17 @@ def test_bench_detector_reports_both_settings() -> None:
     for key in (*keys, "latency_ms_p50"):
         assert out[key] > 0, key
     assert out["batch"] == 3 and out["resolution_px"] == [320, 192]
+    assert out["backend"] == "onnx" and len(out["load_average"]) == 3
     assert out["fast"]["weights"] == "tiny_centernet_fast.pt" and out["fast"]["frames_per_s"] > 0
-    assert out["balanced"]["frames_per_s"] > 0
     assert out["balanced"]["one_refiner_pass_frames_per_s"] > 0
-    assert out["floor_frames_per_s"] == 300.0
-    default = out["bf16"] or out  # the default in its default precision
-    for name, block in (("default", default), ("fast", out["fast"]), ("balanced", out["balanced"])):
-        assert out["meets_floor"][name] == (block["frames_per_s"] >= 300.0), name
+    for block in (out, out["fast"], out["balanced"]):  # both backends, measured in this run
+        ratio = block["frames_per_s"] / block["torch"]["frames_per_s"]
+        assert block["speedup_vs_torch"] == pytest.approx(ratio, abs=0.01)
+    assert out["floors"]["default"] == {"frames_per_s": 200.0, "speedup_vs_torch": 2.0}
+    assert out["meets_floor"]["default"] == (
+        out["frames_per_s"] >= 200.0 and out["speedup_vs_torch"] >= 2.0
+    )
+    assert out["meets_floor"]["fast"] == (out["fast"]["frames_per_s"] >= 600.0)
 
 
 def test_a_broken_refiner_entry_names_the_path(tmp_path) -> None:
@@ -779,22 +786,24 @@ def test_unknown_score_target_is_a_clear_error() -> None:
         train_refiner(load_model(), RefinerConfig(score_target="quality"))
 
 
-def test_candidates_overlap_until_refined(monkeypatch) -> None:
+@pytest.mark.parametrize("backend", ["onnx", "torch"])
+def test_candidates_overlap_until_refined(monkeypatch, backend: str) -> None:
     """The refiner gets candidates that overlap by up to ``CANDIDATE_NMS_IOU`` (not the final
     NMS IoU), and the boxes returned obey the final NMS."""
-    from agents.perception import centernet
+    from agents.perception import centernet, glue
 
     seen: list[np.ndarray] = []
-    real = centernet.refine_cascade
+    module = glue if backend == "onnx" else centernet
+    real = module.refine_cascade
 
     def spy(refiner, images, boxes, *args, **kwargs):
         seen.extend(boxes)
         return real(refiner, images, boxes, *args, **kwargs)
 
-    monkeypatch.setattr(centernet, "refine_cascade", spy)
+    monkeypatch.setattr(module, "refine_cascade", spy)
     torch.set_num_threads(2)
     frames = evaluation_set([0, 1, 2], None, 4)
-    det = TinyCenterNetDetector(precision="fp32", score_threshold=0.05)
+    det = TinyCenterNetDetector(precision="fp32", score_threshold=0.05, backend=backend)
     out = det.detect(np.stack([f.image for f in frames]), [f.blur_px for f in frames])
     overlaps = [box_iou(b, b)[np.triu_indices(len(b), 1)] for b in seen if len(b) > 1]
     pairs = np.concatenate(overlaps)

@@ -18,7 +18,9 @@ from rich.table import Table
 from mavsim.app.overrides import parse_overrides
 from mavsim.scene.names import DEFAULT_SCENE
 
-FLOOR_AGENT_STEPS_PER_S = 200.0
+# the ONNX Runtime issue's floor with the default detector (its default backend): 300
+# agent-steps/s without recording (was 200 with the torch detector), recording <= 15 % on top
+FLOOR_AGENT_STEPS_PER_S = 300.0
 FLOOR_RECORD_SHARE = 0.15
 
 
@@ -79,6 +81,7 @@ def run_episode_benchmark(
         "agents": agents,
         "policy": scene.episode.policy,
         "detector": scene.episode.agents.detector,
+        "detector_backend": getattr(detector, "backend", None),
         "images_detected_per_step": round(best_plain.timing_s["images_detected"] / steps, 2),
         "wall_s_no_record": round(best_plain.wall_s, 3),
         "wall_s_record": round(best_rec.wall_s, 3),
@@ -128,6 +131,7 @@ def bench_episode_command(
     table.add_column("value", justify="right")
     for key in (
         "detector",
+        "detector_backend",
         "agent_steps_per_s_no_record",
         "agent_steps_per_s_record",
         "record_share_of_episode",

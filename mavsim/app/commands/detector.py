@@ -42,12 +42,25 @@ EVAL_PRESET_HELP = (
     "the weights."
 )
 
-DEFAULT_EVAL_SEEDS = "0-11"
+# held-out evaluation: 60 scenes never used to train, tune or pick weights (training draws
+# seeds from 1 000 000; seeds 0-11 were the evaluation set and 100-159 validation until the
+# ONNX Runtime issue, and were looked at many times): a 95 % interval of AP within 60 m about
+# +-0.02 wide, where 12 scenes gave +-0.05 (docs/DETECTOR.md)
+DEFAULT_EVAL_SEEDS = "10000-10059"
 # kept in step with agents.perception.train.RefinerConfig.time_budget_s and
 # agents.perception.centernet.OPERATING_THRESHOLD (tests/test_detector.py checks):
 REFINER_BUDGET_S = 2700.0
 OPERATING_THRESHOLD = 0.5
-DETECTOR_FLOOR_FRAMES_PER_S = 300.0  # the detector issue's floor: batch 11, 320 x 192, 2 cores
+# the ONNX Runtime issue's floors (batch 11, 320 x 192, 2 cores, a quiet machine): the default
+# at least 200 frames/s and twice its torch speed in the same run, the fast preset 600 frames/s
+FLOORS = {
+    "default": {"frames_per_s": 200.0, "speedup_vs_torch": 2.0},
+    "fast": {"frames_per_s": 600.0},
+}
+BACKEND_HELP = (
+    "onnx (default: ONNX Runtime, float32) or torch (eager torch, in --precision); the same "
+    "boxes to float rounding."
+)
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -99,17 +112,23 @@ def _detector(
     threshold: float,
     precision: str = "auto",
     refiner_weights: Path | None = None,
+    backend: str = "onnx",
 ):
     from agents.perception import TinyCenterNetDetector
 
     if precision not in ("auto", "fp32", "bf16"):
         raise UserError(f"--precision {precision!r}: expected auto, fp32 or bf16")
+    if backend not in ("onnx", "torch"):
+        raise UserError(f"--backend {backend!r}: expected onnx or torch")
+    if backend == "onnx" and precision == "bf16":
+        raise UserError("--precision bf16: needs --backend torch (the onnx backend is float32)")
     try:
         return TinyCenterNetDetector(
             weights,
             score_threshold=threshold,
             precision=precision,
             refiner_weights=refiner_weights,
+            backend=backend,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
@@ -254,6 +273,8 @@ def train_detector_command(
             )
         info = {**info, "refiner": ref_info}
     save_model(model, out, refiner)
+    # the ONNX Runtime graphs of these weights, into the cache keyed by their checksum
+    # (agents/perception/onnx_backend.py); the card below evaluates the default backend
     detector = _detector(
         out, OPERATING_THRESHOLD, "fp32"
     )  # the card's reference numbers: fp32 everywhere
@@ -313,9 +334,11 @@ def eval_detector_command(
         float, typer.Option(min=0.0, max=1.0, help="Operating score threshold.")
     ] = OPERATING_THRESHOLD,
     precision: Annotated[str, typer.Option(help=PRECISION_HELP)] = "auto",
+    backend: Annotated[str, typer.Option(help=BACKEND_HELP)] = "onnx",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """AP@0.5, precision, recall, F1 and mean IoU by fog and distance on held-out seeds."""
+    """AP@0.5, precision, recall, F1 and mean IoU by fog and distance on held-out seeds (95 %
+    scene-bootstrap intervals of AP and their half-widths in the JSON)."""
     from agents.perception.card import eval_table
     from agents.perception.evaluate import evaluate_detector
 
@@ -325,10 +348,14 @@ def eval_detector_command(
         )
     if preset == BALANCED:
         det = _detector(
-            _weights(weights, "fast"), threshold, precision, refiner_weights=WEIGHTS_PATH
+            _weights(weights, "fast"),
+            threshold,
+            precision,
+            refiner_weights=WEIGHTS_PATH,
+            backend=backend,
         )
     else:
-        det = _detector(_weights(weights, preset), threshold, precision)
+        det = _detector(_weights(weights, preset), threshold, precision, backend=backend)
     report = evaluate_detector(det, parse_seeds(seeds), views)
     if as_json:
         print(json.dumps(report))
@@ -337,49 +364,95 @@ def eval_detector_command(
 
 
 def _unsplit(weights: Path):
-    """The fp32 detector with the batch in one call (intra-op threads only), for comparison."""
-    det = _detector(weights, OPERATING_THRESHOLD, "fp32")
+    """The fp32 torch detector with the batch in one call (intra-op threads only), for
+    comparison."""
+    det = _detector(weights, OPERATING_THRESHOLD, "fp32", backend="torch")
     det.split_batch = False
     return det
 
 
 def _without_refiner(weights: Path):
-    """The fp32 detector without its box refiner (the dense boxes), for comparison."""
+    """The default-backend detector without its box refiner (the dense boxes), for comparison."""
     det = _detector(weights, OPERATING_THRESHOLD, "fp32")
     det.refiner = None
     return det
 
 
 def _one_pass(weights: Path, refiner_weights: Path | None = None, precision: str = "fp32"):
-    """The detector with one box-refiner pass instead of two, for comparison."""
+    """The default-backend detector with one box-refiner pass instead of two, for comparison."""
     det = _detector(weights, OPERATING_THRESHOLD, precision, refiner_weights=refiner_weights)
     det.refine_passes = 1
     return det
 
 
-def _time_detector(det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> dict:
-    import numpy as np
-
-    """Median batched frames/s (one descheduled burst does not move it), best batch, and the
-    single-image latency percentiles; each frame with its camera's blur, as in an episode."""
+def _timings(det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> tuple[list, list]:
+    """``repeats`` batch times and ``max(10, repeats)`` single-image times (s)."""
     batch = imgs.shape[0]
-    for _ in range(3):
-        det.detect(imgs, blur_px=blur_px)
-    per_batch = []
+    per_batch, lat = [], []
     for _ in range(repeats):
         t = time.perf_counter()
         det.detect(imgs, blur_px=blur_px)
         per_batch.append(time.perf_counter() - t)
-    lat = []
     for k in range(max(10, repeats)):
         t = time.perf_counter()
         det.detect(imgs[k % batch], blur_px=blur_px[k % batch])
         lat.append(time.perf_counter() - t)
+    return per_batch, lat
+
+
+def _summary(batch: int, per_batch: list, lat: list) -> dict:
+    import numpy as np
+
     return {
         "frames_per_s": round(batch / float(np.median(per_batch)), 1),
         "frames_per_s_best": round(batch / float(np.min(per_batch)), 1),
         "latency_ms_p50": round(1e3 * float(np.percentile(lat, 50)), 2),
         "latency_ms_p99": round(1e3 * float(np.percentile(lat, 99)), 2),
+    }
+
+
+def _time_detector(det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> dict:
+    """Median batched frames/s (one descheduled burst does not move it), best batch, and the
+    single-image latency percentiles; each frame with its camera's blur, as in an episode."""
+    for _ in range(3):
+        det.detect(imgs, blur_px=blur_px)
+    return _summary(imgs.shape[0], *_timings(det, imgs, blur_px, repeats))
+
+
+ROUNDS = 4  # interleaved rounds of the two backends: the same load for both
+
+
+def _time_backends(dets: dict, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> dict:
+    """``_time_detector`` for each backend's detector of one setting, in ``ROUNDS`` interleaved
+    rounds (a loaded machine slows both alike); name -> summary."""
+    times = {name: ([], []) for name in dets}
+    for det in dets.values():
+        for _ in range(3):
+            det.detect(imgs, blur_px=blur_px)
+    per_round = max(1, -(-repeats // ROUNDS))
+    for _ in range(ROUNDS):
+        for name, det in dets.items():
+            b, lat = _timings(det, imgs, blur_px, per_round)
+            times[name][0].extend(b)
+            times[name][1].extend(lat)
+    return {name: _summary(imgs.shape[0], *t) for name, t in times.items()}
+
+
+def _setting(weights: Path, imgs, blur, repeats: int, refiner_weights: Path | None = None) -> dict:
+    """One setting on both backends (interleaved): the onnx block with a ``torch`` block (fp32)
+    and ``speedup_vs_torch`` (median batch against median batch)."""
+    dets = {
+        backend: _detector(
+            weights, OPERATING_THRESHOLD, "fp32", refiner_weights=refiner_weights, backend=backend
+        )
+        for backend in ("onnx", "torch")
+    }
+    t = _time_backends(dets, imgs, blur, repeats)
+    return {
+        **t["onnx"],
+        "backend": "onnx",
+        "torch": {**t["torch"], "precision": "fp32"},
+        "speedup_vs_torch": round(t["onnx"]["frames_per_s"] / t["torch"]["frames_per_s"], 2),
     }
 
 
@@ -396,9 +469,10 @@ def bench_detector_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available,
-    in fp32 and (where the CPU runs it natively, then the default) bf16; fp32 also in one call
-    and without the box refiner, for comparison; and the fast and balanced settings (default
-    precision)."""
+    for the default, fast and balanced settings on both backends (ONNX Runtime, the default,
+    and torch, fp32, interleaved in the same run: ``speedup_vs_torch``); for comparison the
+    default with one refiner pass and without the refiner (default backend), torch in one call
+    with intra-op threads, and torch in bf16 where the CPU runs it natively."""
     import numpy as np
     import torch
 
@@ -410,14 +484,16 @@ def bench_detector_command(
     frames = frames_for_seed(0, 100.0, batch, False)
     imgs = np.stack([f.image for f in frames])
     blur = np.array([f.blur_px for f in frames])
+    default = _setting(weights, imgs, blur, repeats)
     result = {
         "benchmark": "detector",
-        **_time_detector(_detector(weights, OPERATING_THRESHOLD, "fp32"), imgs, blur, repeats),
+        **default,
         "precision": "fp32",
-        "default_precision": "bf16" if bf16_supported() else "fp32",
+        "default_precision": "fp32",
         "batch": batch,
         "threads": threads,
         "resolution_px": list(imgs.shape[2:0:-1]),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
         "cpu": {
             "capability": torch.backends.cpu.get_cpu_capability(),
             "native_bf16": bf16_supported(),
@@ -429,70 +505,66 @@ def bench_detector_command(
         "fp32_one_refiner_pass": _time_detector(_one_pass(weights), imgs, blur, repeats)[
             "frames_per_s"
         ],
-        "bf16": _time_detector(_detector(weights, OPERATING_THRESHOLD, "bf16"), imgs, blur, repeats)
+        "bf16": _time_detector(
+            _detector(weights, OPERATING_THRESHOLD, "bf16", backend="torch"), imgs, blur, repeats
+        )
         if bf16_supported()
         else None,
-        # the other settings, in the default precision: the fast preset's weights, and those
-        # with the default's box refiner (balanced)
-        "fast": {
-            "weights": fast_weights.name,
-            **_time_detector(_detector(fast_weights, OPERATING_THRESHOLD), imgs, blur, repeats),
-        },
+        # the other settings: the fast preset's weights, and those with the default's box
+        # refiner (balanced), each on both backends
+        "fast": {"weights": fast_weights.name, **_setting(fast_weights, imgs, blur, repeats)},
         "balanced": {
             "weights": fast_weights.name,
             "refiner_weights": weights.name,
-            **_time_detector(
-                _detector(fast_weights, OPERATING_THRESHOLD, refiner_weights=weights),
-                imgs,
-                blur,
-                repeats,
-            ),
+            **_setting(fast_weights, imgs, blur, repeats, refiner_weights=weights),
             "one_refiner_pass_frames_per_s": _time_detector(
-                _one_pass(fast_weights, weights, "auto"), imgs, blur, repeats
+                _one_pass(fast_weights, weights), imgs, blur, repeats
             )["frames_per_s"],
         },
     }
-    # the issue's floor, per setting in its default precision (each one's median batch)
-    result["floor_frames_per_s"] = DETECTOR_FLOOR_FRAMES_PER_S
+    result["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
+    # the issue's floors (judged on a quiet machine; the JSON says the load it ran under)
+    result["floors"] = FLOORS
     result["meets_floor"] = {
-        name: block["frames_per_s"] >= DETECTOR_FLOOR_FRAMES_PER_S
-        for name, block in (
-            ("default", result["bf16"] or result),
-            ("fast", result["fast"]),
-            ("balanced", result["balanced"]),
-        )
+        name: all(block.get(key, 0.0) >= floor for key, floor in FLOORS[name].items())
+        for name, block in (("default", result), ("fast", result["fast"]))
     }
     if as_json:
         print(json.dumps(result))
         return
+    t = result["torch"]
     line = (
-        f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] batched (batch {batch}, "
-        f"{threads} threads, fp32); single image p50 {result['latency_ms_p50']} ms, "
-        f"p99 {result['latency_ms_p99']} ms (the batch split over threads; "
-        f"{result['fp32_intra_op']:.0f} frames/s in one call with intra-op threads; "
-        f"{result['fp32_one_refiner_pass']:.0f} with one box-refiner pass instead of two; "
-        f"{result['fp32_without_refiner']:.0f} frames/s without the box refiner)"
+        f"[bold]{result['frames_per_s']:.0f} frames/s[/bold] batched on ONNX Runtime (batch "
+        f"{batch}, {threads} threads, fp32), {t['frames_per_s']:.0f} on torch in the same run: "
+        f"[bold]{result['speedup_vs_torch']:.2f}x[/bold]; single image p50 "
+        f"{result['latency_ms_p50']} ms (torch {t['latency_ms_p50']} ms); "
+        f"{result['fp32_one_refiner_pass']:.0f} frames/s with one box-refiner pass instead of "
+        f"two, {result['fp32_without_refiner']:.0f} without the box refiner; torch in one call "
+        f"with intra-op threads {result['fp32_intra_op']:.0f}"
     )
     if result["bf16"]:
         b = result["bf16"]
         line += (
-            f"\nbf16: {b['frames_per_s']:.0f} frames/s batched; single image p50 "
+            f"\ntorch bf16: {b['frames_per_s']:.0f} frames/s batched; single image p50 "
             f"{b['latency_ms_p50']} ms"
         )
-    else:
-        line += "\nbf16: not run (this CPU has neither AMX nor AVX512_BF16: fp32 is the default)"
-    f = result["fast"]
-    line += (
-        f"\nfast preset ({f['weights']}): [bold]{f['frames_per_s']:.0f} frames/s[/bold] batched; "
-        f"single image p50 {f['latency_ms_p50']} ms"
-    )
-    b = result["balanced"]
-    line += (
-        f"\nbalanced (the fast network, the default's box refiner): [bold]{b['frames_per_s']:.0f} "
-        f"frames/s[/bold] batched; single image p50 {b['latency_ms_p50']} ms"
-    )
+    for name, label in (
+        ("fast", f"fast preset ({result['fast']['weights']})"),
+        ("balanced", "balanced (the fast network, the default's box refiner)"),
+    ):
+        b = result[name]
+        line += (
+            f"\n{label}: [bold]{b['frames_per_s']:.0f} frames/s[/bold] batched, torch "
+            f"{b['torch']['frames_per_s']:.0f} ({b['speedup_vs_torch']:.2f}x); single image p50 "
+            f"{b['latency_ms_p50']} ms"
+        )
     met = result["meets_floor"]
-    line += f"\nfloor {DETECTOR_FLOOR_FRAMES_PER_S:.0f} frames/s batched: " + ", ".join(
-        f"{name} {'met' if ok else 'not met'}" for name, ok in met.items()
+    line += (
+        "\nfloors (quiet machine; load average "
+        f"{' '.join(f'{x:.2f}' for x in result['load_average'])} at the start): default "
+        f"{FLOORS['default']['frames_per_s']:.0f} frames/s and "
+        f"{FLOORS['default']['speedup_vs_torch']:.1f}x torch "
+        f"{'met' if met['default'] else 'not met'}, fast {FLOORS['fast']['frames_per_s']:.0f} "
+        f"frames/s {'met' if met['fast'] else 'not met'}"
     )
     Console().print(line)
