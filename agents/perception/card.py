@@ -133,9 +133,11 @@ def write_model_card(
     threshold: float,
     inference: str = "fp32",
     refine_passes: int = REFINE_PASSES,
+    backend: str = "onnx",
 ) -> None:
     """Write the model card (``card_path``) and the raw numbers (JSON) next to the weights;
-    ``refine_passes``: the refiner passes of the detector the evaluation ran."""
+    ``refine_passes``: the refiner passes of the detector the evaluation ran, ``backend`` its
+    inference backend."""
     cfg = train_info["config"]
     widths = "/".join(str(w) for w in cfg.get("widths", (12, 24, 48)))
     context = int(cfg.get("context", 0))
@@ -217,6 +219,10 @@ numbers); float32 on a CPU without AMX / AVX512_BF16, bf16 on one with."""
         if refiner
         else ""
     )
+    backend_text = "ONNX Runtime" if backend == "onnx" else "torch"
+    clear = report.get("clear", next(iter(report.values()), {}))
+    hw = clear.get("within_60m", {}).get("ap50_ci95_half_width")
+    half = f" (within 60 m, clear: +-{hw:.3f})" if hw is not None else ""
     text = f"""# {title}
 
 Weights: `{path.name}` (torch state dict, `torch.load(weights_only=True)`). Regenerate with
@@ -250,15 +256,24 @@ on {cfg["threads"]} CPU thread(s), {precision}; CenterNet focal loss + {loss};
 {refiner}
 ## Evaluation
 Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition;
-inference in {inference} (`mavsim eval-detector --precision fp32|bf16` gives the other), each
-frame with its camera's blur (metadata, as in an episode). Ground truth: pedestrians with
+inference in {inference} on {backend_text} (`mavsim eval-detector --backend onnx|torch
+--precision fp32|bf16` gives the others), each frame with its camera's blur (metadata, as in an
+episode). The seeds were never used to train, tune or pick weights. Ground truth: pedestrians with
 visible fraction >= {VISIBLE_MIN} inside the image (however far or fogged); COCO 101-point AP at
 IoU 0.5 over all detections scoring >= 0.01; precision / recall / F1 / mean IoU at the operating
 threshold {threshold}. In brackets: the 95 % interval
 of AP over the evaluation scenes resampled with replacement ({BOOTSTRAP_RESAMPLES} draws), the
-spread another set of {len(eval_seeds)} scenes would give.
+spread another set of {len(eval_seeds)} scenes would give{half}.
 
 {eval_table(report)}
+
+## Inference
+`TinyCenterNetDetector(backend="onnx")`, the default: the BatchNorm-folded networks exported
+(opset 17) at first load into a cache keyed by this file's SHA-256 (`$MAVSIM_CACHE_DIR`, else
+`~/.cache/mavsim`; `mavsim train-detector` fills it) and run by ONNX Runtime, float32, one
+intra-op thread per session and one part of a batch per core (`agents/perception/
+onnx_backend.py`). `backend="torch"` runs the same weights in eager torch (float32, or bf16 where
+the CPU runs it natively); the same boxes to float rounding.
 """
     card_path(path, preset).write_text(text)
     path.with_name(path.stem + "_eval.json").write_text(
@@ -266,6 +281,8 @@ spread another set of {len(eval_seeds)} scenes would give.
             {
                 "train": _without_history(train_info),
                 "eval_precision": inference,
+                "eval_backend": backend,
+                "eval_seeds": [eval_seeds[0], eval_seeds[-1]],
                 "eval": report,
             },
             indent=1,

@@ -288,6 +288,7 @@ def train_detector_command(
         detector.score_threshold,
         detector.precision,
         detector.refine_passes,
+        detector.backend,
     )
     con.print(eval_table(report))
     ref = info.get("refiner")
@@ -385,15 +386,18 @@ def _one_pass(weights: Path, refiner_weights: Path | None = None, precision: str
     return det
 
 
-def _timings(det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int) -> tuple[list, list]:
-    """``repeats`` batch times and ``max(10, repeats)`` single-image times (s)."""
+def _timings(
+    det, imgs: np.ndarray, blur_px: np.ndarray, repeats: int, singles: int | None = None
+) -> tuple[list, list]:
+    """``repeats`` batch times and ``singles`` (default ``max(10, repeats)``) single-image
+    times (s)."""
     batch = imgs.shape[0]
     per_batch, lat = [], []
     for _ in range(repeats):
         t = time.perf_counter()
         det.detect(imgs, blur_px=blur_px)
         per_batch.append(time.perf_counter() - t)
-    for k in range(max(10, repeats)):
+    for k in range(max(10, repeats) if singles is None else singles):
         t = time.perf_counter()
         det.detect(imgs[k % batch], blur_px=blur_px[k % batch])
         lat.append(time.perf_counter() - t)
@@ -430,9 +434,10 @@ def _time_backends(dets: dict, imgs: np.ndarray, blur_px: np.ndarray, repeats: i
         for _ in range(3):
             det.detect(imgs, blur_px=blur_px)
     per_round = max(1, -(-repeats // ROUNDS))
+    singles = -(-max(10, repeats) // ROUNDS)
     for _ in range(ROUNDS):
         for name, det in dets.items():
-            b, lat = _timings(det, imgs, blur_px, per_round)
+            b, lat = _timings(det, imgs, blur_px, per_round, singles)
             times[name][0].extend(b)
             times[name][1].extend(lat)
     return {name: _summary(imgs.shape[0], *t) for name, t in times.items()}
