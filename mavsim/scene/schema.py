@@ -558,8 +558,8 @@ class AgentClasses(_Section):
         "tiny_centernet",
         pattern=REGISTERED_NAME,
         description="The detector every agent runs (registered in mavsim.detectors): "
-        "tiny_centernet, tiny_centernet_fast, tiny_centernet_balanced, tiny_centernet_fp32. "
-        "Default tiny_centernet.",
+        "tiny_centernet, tiny_centernet_fast, tiny_centernet_balanced, tiny_centernet_fp32, "
+        "tiny_centernet_torch (the default on the torch backend). Default tiny_centernet.",
     )
 
 
