@@ -92,7 +92,8 @@ radio:                            # the C-V2X sidelink (transport/cv2x) and the 
   p_min_dbm: 0.0                  # dBm, helper power floor
   p_max_dbm: 23.0                 # dBm, helper power cap
   min_rbs: 1                      # w_min, blocks per helper
-  allocation: paper               # paper (Dinkelbach + Frank-Wolfe) | uniform | random
+  allocation: payload             # payload (floors at delivery_target, exact) | paper | exact | uniform | random
+  delivery_target: 0.9            # each granted message arrives whole with this probability
   jpeg_quality: 70                # shared frames (episode.share: frames)
 
 episode:                          # one run of `mavsim run`

@@ -33,7 +33,7 @@ class Trace:
 
     shared: list[set[str]] = field(default_factory=list)
     valid_grants: list[set[str]] = field(default_factory=list)
-    sends: list[dict[str, list[tuple[str, float, int]]]] = field(default_factory=list)
+    sends: list[dict[str, list[tuple[str, float, int, int]]]] = field(default_factory=list)
     grants: list[dict[str, tuple[float, int]]] = field(default_factory=list)
     received: list[set[str]] = field(default_factory=list)
     fused_sources: list[set[int]] = field(default_factory=list)
@@ -121,7 +121,7 @@ def test_selected_helpers_transmit_with_their_grant(proposed):
     checked = 0
     for k, (sends, held) in enumerate(zip(trace.sends, trace.grants, strict=True)):
         for agent, messages in sends.items():
-            for kind, power_dbm, rbs in messages:
+            for kind, power_dbm, rbs, _packets in messages:
                 if kind == "Detections":
                     assert (power_dbm, rbs) == held[agent], f"step {k} {agent}"
                     checked += 1

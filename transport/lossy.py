@@ -5,7 +5,7 @@ link model at the sender's position and grant (carried in the packet) and its ow
 and drops packet ``i`` of message ``seq`` when ``drop_uniform(seed, step, sender, receiver,
 seq, i) < 1 - PDR``. The cause is where that same draw falls among the causes' loss shares, so
 drops and causes are the same in one process or many. A message is delivered only when all its
-packets arrive; every dropped packet is recorded with its cause.
+packets arrive (every kind: detections too); every dropped packet is recorded with its cause.
 """
 
 from __future__ import annotations
@@ -105,15 +105,11 @@ class LossyLink:
     ) -> int:
         """Publish ``message`` as transport blocks of the granted RBs; returns the packet count.
 
-        Messages whose class sets ``SINGLE_PACKET`` (Detections) go as one packet whatever
-        their size.
+        Every message, detections included, is cut into blocks of the grant's capacity.
         """
         data = encode(message)
         self.last_message_bytes = len(data)
-        if getattr(type(message), "SINGLE_PACKET", False):
-            blocks = [data]
-        else:
-            blocks = split_payload(data, transport_block_bytes(resource_blocks, self.mcs))
+        blocks = split_payload(data, transport_block_bytes(resource_blocks, self.mcs))
         seq, self._seq = self._seq, self._seq + 1
         key = topic_key(self.run, self.agent, topic)
         for i, block in enumerate(blocks):

@@ -132,7 +132,6 @@ class Detections:
 
     KIND: ClassVar[int] = 5
     VERSION: ClassVar[int] = 2
-    SINGLE_PACKET: ClassVar[bool] = True
     sender: str
     seq: int
     step: int

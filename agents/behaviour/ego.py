@@ -20,6 +20,7 @@ import numpy as np
 
 from agents.allocation import AllocationProblem, ChannelSpec
 from agents.allocation import solve as allocate
+from agents.allocation.payload import PayloadFloors, payload_floors
 from agents.allocation.solve import AllocationResult
 from agents.behaviour.base import AgentBehaviour, agent_index
 from agents.behaviour.helper import world_rows
@@ -32,15 +33,20 @@ from agents.selection import solve as select
 from agents.selection.from_world import blur_constants
 from agents.selection.solve import SelectionResult
 from agents.selection.solve import evaluate as evaluate_selection
+from mavsim.env.actions import FRAME_CHUNK_OVERHEAD_BYTES, MIN_STRIPE_BYTES
+from mavsim.env.radio import link_params
 from mavsim.env.roi import in_roi
 from mavsim.env.spaces import MAX_BOXES, pack_boxes
 from mavsim.errors import UserError
 from mavsim.scene.schema import Scene
 from mavsim.sensors.camera import blur_length_px
 from mavsim.world.world import CameraPose
-from transport.frames import assemble_frame
+from transport.codec import encode
+from transport.cv2x.link import LinkModel
+from transport.cv2x.transport_block import transport_block_bytes
+from transport.frames import assemble_frame, frame_to_chunks
+from transport.messages import CameraState, FrameChunk, ImageBox, Volunteer, WorldObject
 from transport.messages import Detections as DetectionsMessage
-from transport.messages import FrameChunk, Volunteer
 from transport.units import dbm_to_mw
 
 
@@ -58,6 +64,10 @@ class EgoStep:
     """Each candidate's objective as the only helper (lower is better; coverage: higher)."""
     selected: tuple[str, ...] = ()
     allocation: AllocationResult | None = None
+    floors: PayloadFloors | None = None
+    """The payload floors of the selected helpers (allocation ``payload``)."""
+    dropped: tuple[str, ...] = ()
+    """Selected helpers the fewer-helpers rule dropped (their floors could not be met)."""
     requested: bool = False
     helper_frames: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -69,6 +79,7 @@ class EgoAgent(AgentBehaviour):
         super().__init__(name, scene, rng)
         self.policy = POLICY_SPECS[scene.episode.policy]
         self.interval_steps = max(1, round(scene.cp.interval_s / scene.cp.dt_s))
+        self.link = LinkModel(link_params(scene.radio, scene.traffic, scene.road.lanes))
         self.reset()
 
     HINDSIGHT_SOLVERS = ("oracle", "anti-oracle")
@@ -224,7 +235,10 @@ class EgoAgent(AgentBehaviour):
         action["objective"] = np.array([np.clip(objective, -1e6, 1e6)], np.float32)
         if not chosen:
             return
-        alloc = self._allocate(obs, chosen)
+        alloc, chosen = self._allocate(obs, chosen, step)
+        self.selected = tuple(chosen)
+        if alloc is None:
+            return
         step.allocation = alloc
         for name, w, p in zip(chosen, alloc.rbs, alloc.power_dbm, strict=True):
             i = agent_index(name) - 1
@@ -292,7 +306,15 @@ class EgoAgent(AgentBehaviour):
             roi_m=float(self.scene.episode.roi_ahead_m[1]),
         )
 
-    def _allocate(self, obs: dict[str, Any], chosen: list[str]) -> AllocationResult:
+    def _allocate(
+        self, obs: dict[str, Any], chosen: list[str], step: EgoStep
+    ) -> tuple[AllocationResult | None, list[str]]:
+        """Blocks and power for the selected helpers, and the helpers kept.
+
+        ``radio.allocation == "payload"``: floors from each helper's payload at the delivery
+        target (``agents.allocation.payload``), the fewer-helpers rule, then the paper's
+        objective by ``exact`` subject to the floors; otherwise the named solver (the paper's
+        pure allocation)."""
         r = self.scene.radio
         st = obs["state"]
         d = np.array(
@@ -301,18 +323,79 @@ class EgoAgent(AgentBehaviour):
                 for n in chosen
             ]
         )
+        p_min = np.full(len(chosen), r.p_min_dbm)
+        w_floor = None
+        solver = r.allocation
+        if solver == "payload":
+            sizes = self._message_sizes(obs)
+            floors = payload_floors(
+                d,
+                [sizes] * len(chosen),
+                lambda dist, p: self.link.evaluate(np.full(p.shape, dist), p).pdr,
+                r.delivery_target,
+                r.total_rbs,
+                r.total_power_mw,
+                r.p_min_dbm,
+                r.p_max_dbm,
+                max(1, round(self.scene.cp.dt_s * 1000.0)),
+            )
+            step.floors = floors
+            step.dropped = tuple(n for n, k in zip(chosen, floors.kept, strict=True) if not k)
+            keep = np.flatnonzero(floors.kept)
+            if keep.size == 0:
+                return None, []
+            chosen = [chosen[i] for i in keep]
+            d, w_floor = d[keep], floors.w_floor[keep]
+            p_min = np.maximum(p_min[keep], floors.p_floor_dbm[keep])
+            solver = "exact"
         w_min = min(r.min_rbs, r.total_rbs // len(chosen))
         problem = AllocationProblem.create(
             distances_m=d,
-            P_T_mw=max(r.total_power_mw, len(chosen) * float(dbm_to_mw(r.p_min_dbm)) * 1.001),
+            P_T_mw=max(r.total_power_mw, float(np.sum(dbm_to_mw(p_min))) * 1.001),
             w_T=r.total_rbs,
-            p_min_dbm=r.p_min_dbm,
+            p_min_dbm=p_min,
             p_max_dbm=r.p_max_dbm,
             w_min=w_min,
             channel=ChannelSpec(combination=r.combination),
             T_s=self.scene.cp.dt_s,
+            w_floor=w_floor,
         )
-        return allocate(problem, r.allocation, rng=self.rng)
+        return allocate(problem, solver, rng=self.rng), chosen
+
+    def _message_sizes(self, obs: dict[str, Any]) -> Any:
+        """w -> the byte sizes of one helper's messages per step, estimated by the ego: its own
+        frame cut into stripes as the env cuts a grant of w blocks (``episode.share: frames``),
+        or a Detections message with as many objects as the ego detects itself (at least 8)."""
+        ep, r = self.scene.episode, self.scene.radio
+        if ep.share == "frames":
+            image = obs["image"]
+            cache: dict[int, list[int]] = {}
+
+            def frame_sizes(w: int) -> list[int]:
+                tb = transport_block_bytes(w)
+                budget = max(MIN_STRIPE_BYTES, tb - FRAME_CHUNK_OVERHEAD_BYTES)
+                if budget not in cache:
+                    chunks = frame_to_chunks(
+                        image, "x", 0, 0, 0.0, 0, max_jpeg_bytes=budget, quality=r.jpeg_quality
+                    )
+                    cache[budget] = [len(encode(c)) for c in chunks]
+                return cache[budget]
+
+            return frame_sizes
+        n = max(8, len(self.last.own_world) if self.last.own_world is not None else 0)
+        cam = CameraState(0.0, 0.0, 0.0, 0.0, 0.0)
+        msg = DetectionsMessage(
+            "vehicle_99",
+            2**31,
+            2**31,
+            1e6,
+            2**31,
+            cam,
+            tuple(WorldObject("person", 1e3, 1e3, 1.7, 0.5, 0.99) for _ in range(n)),
+            tuple(ImageBox("person", 1e3, 1e3, 1e3, 1e3, 0.99) for _ in range(n)),
+        )
+        nbytes = len(encode(msg))
+        return lambda _w: [nbytes]
 
     def _collect_frames(self, inbox: list[Any]) -> list[tuple[str, list[FrameChunk]]]:
         groups: dict[tuple[str, int], list[FrameChunk]] = {}

@@ -29,6 +29,7 @@ from mavsim.sensors.geometry import project_pedestrians
 from transport.units import dbm_to_mw
 
 DATA_KINDS = ("Detections", "FrameChunk")
+SUBFRAME_S = 1e-3  # one transport block per subframe
 SCORE_THRESHOLD = 0.0  # the detector's own threshold already applies
 VISIBLE_MIN_FRACTION = 0.3
 """A view sees a pedestrian when this fraction of its figure is unoccluded and in the image (the
@@ -242,6 +243,8 @@ class EpisodeScore:
         self.fates_total = self.fates_ok = 0
         self.data_bytes = 0
         self.energy_j = 0.0
+        self.granted_steps = self.granted_steps_ok = 0
+        self.granted_messages = self.granted_messages_ok = 0
         self.helpers_ever: set[str] = set()
         self.vr_ego: list[float] = []
         self.vr_coop: list[float] = []
@@ -325,7 +328,7 @@ class EpisodeScore:
                     wd.foot_xy_m, wd.score, truth, ego_xy
                 )
             for a, sends in log.sent.items():
-                if any(kind == "FrameChunk" for kind, _p, _w in sends):
+                if any(kind == "FrameChunk" for kind, _p, _w, _n in sends):
                     self.helpers_ever.add(a)
         delivered = {
             f.sender
@@ -347,14 +350,15 @@ class EpisodeScore:
             self.helper_t.setdefault(h, self._tally()).add(wd.foot_xy_m, wd.score, truth, ego_xy)
 
     def _radio(self, step: PlayedStep) -> dict[str, float]:
-        """Energy of the helpers' data, message fates and the bytes that reached the ego."""
-        dt = self.scene.cp.dt_s
+        """Energy of the helpers' data (P times the subframes its packets used), message fates,
+        the bytes that reached the ego and the delivery of the granted data."""
         for a, sends in step.log.sent.items():
             if a == EGO:
                 continue
-            for kind, p_dbm, _rbs in sends:
+            for kind, p_dbm, _rbs, packets in sends:
                 if kind in DATA_KINDS:
-                    self.energy_j += float(dbm_to_mw(p_dbm)) * 1e-3 * dt
+                    self.energy_j += float(dbm_to_mw(p_dbm)) * 1e-3 * packets * SUBFRAME_S
+        self._granted(step)
         ok_step = tot_step = 0
         for f in step.log.fates:
             self.fates_total += 1
@@ -368,6 +372,18 @@ class EpisodeScore:
                 cause = f.cause or "unknown"
                 self.lost[cause] = self.lost.get(cause, 0) + 1
         return {"message_delivery_ratio": ok_step / tot_step if tot_step else 1.0}
+
+    def _granted(self, step: PlayedStep) -> None:
+        """Granted helper-steps (a helper sent data under its grant) and whether every data
+        message of that step reached the ego whole; the same per message."""
+        whole: dict[str, bool] = {}
+        for f in step.log.fates:
+            if f.kind in DATA_KINDS and f.receiver == EGO:
+                whole[f.sender] = whole.get(f.sender, True) and f.delivered
+                self.granted_messages += 1
+                self.granted_messages_ok += int(f.delivered)
+        self.granted_steps += len(whole)
+        self.granted_steps_ok += sum(whole.values())
 
     @staticmethod
     def _data_links(step: PlayedStep) -> dict[str, list[int]]:
@@ -454,6 +470,18 @@ class EpisodeScore:
             else None,
             "throughput_bps": _r(self.data_bytes * 8 / duration_s, 1),
             "energy_j": _r(self.energy_j, 6),
+            "granted_delivery": {
+                "helper_steps": self.granted_steps,
+                "helper_steps_whole": self.granted_steps_ok,
+                "ratio": _r(self.granted_steps_ok / self.granted_steps)
+                if self.granted_steps
+                else None,
+                "messages": self.granted_messages,
+                "messages_whole": self.granted_messages_ok,
+                "message_ratio": _r(self.granted_messages_ok / self.granted_messages)
+                if self.granted_messages
+                else None,
+            },
             "lost_messages_by_cause": dict(sorted(self.lost.items())),
             "packets": {k: int(v) for k, v in sorted(counts.items())},
             "selections": self.selections,

@@ -52,8 +52,8 @@ class StepLog:
 
     step: int
     fates: list[MessageFate] = field(default_factory=list)
-    sent: dict[str, list[tuple[str, float, int]]] = field(default_factory=dict)
-    """agent -> [(kind, tx_power_dbm, resource_blocks)] of the messages it sent."""
+    sent: dict[str, list[tuple[str, float, int, int]]] = field(default_factory=dict)
+    """agent -> [(kind, tx_power_dbm, resource_blocks, packets)] of the messages it sent."""
     shared: dict[str, Detections] = field(default_factory=dict)
     """helper -> the Detections message it sent (delivered or not)."""
     refused: dict[str, str] = field(default_factory=dict)
@@ -136,7 +136,7 @@ class Outbox:
         radio = self._radio
         msg = build(radio.next_seq(agent))
         pose = self._poses[agent]
-        radio.send(
+        packets = radio.send(
             agent,
             topic,
             msg,
@@ -146,7 +146,7 @@ class Outbox:
             resource_blocks=rbs,
             receivers=receivers,
         )
-        log.sent.setdefault(agent, []).append((type(msg).__name__, power_dbm, rbs))
+        log.sent.setdefault(agent, []).append((type(msg).__name__, power_dbm, rbs, packets))
 
     def _act_ego(self, k: int, act: dict[str, Any], log: StepLog) -> None:
         r, cp = self.scene.radio, self.scene.cp

@@ -23,7 +23,7 @@ from mavsim.env.actions import Outbox, StepLog, sanitize_grants, thumbnail_jpeg
 from mavsim.env.faults import link_faults, radio_delay
 from mavsim.env.names import EGO, helper_names
 from mavsim.env.observe import observations
-from mavsim.env.radio import Radio
+from mavsim.env.radio import Radio, link_params
 from mavsim.env.state import GrantState, RadioState
 from mavsim.env.truth import roi_truth, team_reward
 from mavsim.env.view import bird_eye_view, vehicle_roles
@@ -36,7 +36,6 @@ from mavsim.world.world import CameraPose
 from transport.bus.base import Bus
 from transport.bus.inprocess import InProcessBus
 from transport.cv2x.link import FixedPdrLinkModel, LinkModel
-from transport.cv2x.params import Cv2xParams
 from transport.lossy import LossyLink
 from transport.messages import Message
 
@@ -281,14 +280,8 @@ class CooperativePerceptionEnv(ParallelEnv):
         return InProcessBus()
 
     def _link_model(self) -> LinkModel:
-        r = self.scene.radio
-        return LinkModel(
-            Cv2xParams(
-                combination=r.combination,
-                collision_model=r.collision_model,
-                pathloss_model=r.pathloss_model,
-            )
-        )
+        sc = self.scene
+        return LinkModel(link_params(sc.radio, sc.traffic, sc.road.lanes))
 
     def _make_link(self, agent: str) -> LossyLink:
         model = self._shared_model

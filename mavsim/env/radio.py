@@ -14,10 +14,24 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from transport.bus.base import Bus, Subscription
+from transport.cv2x.params import Cv2xParams
 from transport.lossy import LossyLink
 from transport.messages import Message
+
+
+def link_params(radio: Any, traffic: Any, lanes: int) -> Cv2xParams:
+    """The sidelink's parameters for a scene: its error model and the vehicle density of its
+    road (``traffic.density_per_km_per_lane`` x lanes), which sets the collision term."""
+    return Cv2xParams(
+        combination=radio.combination,
+        collision_model=radio.collision_model,
+        pathloss_model=radio.pathloss_model,
+        density_per_m=float(traffic.density_per_km_per_lane) * lanes / 1000.0,
+    )
+
 
 PositionAt = Callable[[str, int], tuple[float, float]]
 """(agent, step) -> the agent's antenna position (x_m, y_m) at that step."""

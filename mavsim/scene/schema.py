@@ -512,10 +512,18 @@ class Radio(_Section):
     p_min_dbm: float = Field(0.0, ge=-30.0, le=33.0, description="Helper power floor, dBm.")
     p_max_dbm: float = Field(23.0, ge=-30.0, le=33.0, description="Helper power cap, dBm.")
     min_rbs: int = Field(1, ge=0, le=100, description="w_min: blocks per helper. Default 1.")
-    allocation: Literal["paper", "uniform", "random"] = Field(
-        "paper",
-        description="Allocation solver: paper (Dinkelbach + Frank-Wolfe), uniform, random. "
-        "Default paper.",
+    allocation: Literal["payload", "paper", "exact", "uniform", "random"] = Field(
+        "payload",
+        description="Allocation: payload (each helper's floors of blocks and power from its "
+        "payload at delivery_target, fewer helpers when they do not fit, then the paper's "
+        "objective by the exact solver), or a pure solver: paper (Dinkelbach + Frank-Wolfe), "
+        "exact, uniform, random. Default payload.",
+    )
+    delivery_target: float = Field(
+        0.9,
+        gt=0.0,
+        lt=1.0,
+        description="Probability each granted message must arrive whole (payload). Default 0.9.",
     )
     jpeg_quality: int = Field(
         70, ge=10, le=100, description="JPEG quality of shared frames. Default 70."

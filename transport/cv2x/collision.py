@@ -107,7 +107,8 @@ def gonzalez_martin_collision(distance_m: NDArray[np.float64], p: Cv2xParams) ->
     k_max = round(_MAX_INTERFERER_M * beta)
     offsets = np.arange(-k_max, k_max + 1, dtype=np.float64) / beta
     offsets = offsets[np.abs(offsets) > 1e-6]
-    mean_rx = p.tx_power_dbm - _pathloss(d, p)
+    link_dbm = p.tx_power_dbm if p.link_power_dbm is None else p.link_power_dbm
+    mean_rx = link_dbm - _pathloss(d, p)  # the link's own signal; interferers at tx_power_dbm
     mean_int = p.tx_power_dbm - _pathloss(offsets, p)
     kw = {"sensing_threshold_dbm": p.sensing_threshold_dbm, "sigma_db": p.shadowing_sigma_db}
     d_pro = propagation_error(mean_rx, noise, coding=p.bler_coding, **kw)
@@ -135,7 +136,7 @@ def gonzalez_martin_collision(distance_m: NDArray[np.float64], p: Cv2xParams) ->
     return CollisionCurve(d, step2, step3, alpha, cbr)
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=256)
 def collision_table(
     p: Cv2xParams, max_distance_m: float = 1500.0, step_m: float = 25.0
 ) -> CollisionCurve:

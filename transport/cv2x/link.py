@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -26,6 +26,8 @@ FIXED_CAUSE = "fixed"
 _PRO_TABLE_MIN_DBM = -160.0
 _PRO_TABLE_MAX_DBM = 40.0
 _PRO_TABLE_STEP_DB = 0.05
+COLLISION_POWER_STEP_DB = 1.0
+"""The collision term is tabulated per transmit power rounded to this step."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,15 +98,32 @@ class LinkModel:
         return winner_b1_pathloss_db(distance_m, p.carrier_hz, p.tx_height_m, p.rx_height_m)
 
     def collision(
-        self, distance_m: NDArray[np.float64], n_transmitters: ArrayLike, cbr: ArrayLike
+        self,
+        distance_m: NDArray[np.float64],
+        n_transmitters: ArrayLike,
+        cbr: ArrayLike,
+        tx_power_dbm: ArrayLike | None = None,
     ) -> NDArray[np.float64]:
-        """delta_COL of the configured collision model."""
+        """delta_COL of the configured collision model.
+
+        Gonzalez-Martin's term is evaluated at the parameters' vehicle density and at each
+        link's transmit power (rounded to ``COLLISION_POWER_STEP_DB``; the interferers send at
+        the network's ``tx_power_dbm``), one cached table per power."""
         p = self.params
         if p.collision_model == "paper":
             w_t = available_rbs(p.selection_window_subframes, p.subchannels, cbr)
             return np.broadcast_to(paper_collision_error(w_t, n_transmitters), distance_m.shape)
-        curve = collision_table(p)
-        return np.interp(distance_m, curve.distance_m, curve.collision)
+        if tx_power_dbm is None:
+            curve = collision_table(p)
+            return np.interp(distance_m, curve.distance_m, curve.collision)
+        pt = np.broadcast_to(np.asarray(tx_power_dbm, dtype=np.float64), distance_m.shape)
+        key = np.round(pt / COLLISION_POWER_STEP_DB) * COLLISION_POWER_STEP_DB
+        out = np.empty(distance_m.shape)
+        for u in np.unique(key):
+            mask = key == u
+            curve = collision_table(replace(p, link_power_dbm=float(u)))
+            out[mask] = np.interp(distance_m[mask], curve.distance_m, curve.collision)
+        return out
 
     def evaluate(
         self,
@@ -143,7 +162,12 @@ class LinkModel:
         grid, table = self._pro_grid
         d_pro = np.interp(pt_arr - pl - sh, grid, table)
         d_hd = np.broadcast_to(half_duplex_error(p.packet_rate_hz), d.shape)
-        d_col = self.collision(d, n_transmitters, p.channel_busy_ratio if cbr is None else cbr)
+        d_col = self.collision(
+            d,
+            n_transmitters,
+            p.channel_busy_ratio if cbr is None else cbr,
+            None if tx_power_dbm is None else pt_arr,
+        )
         d_er = d_col * d_sen
         if p.combination == "paper":
             pdr = 1.0 - d_er

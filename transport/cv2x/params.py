@@ -38,6 +38,9 @@ class Cv2xParams:
         channel_busy_ratio: CBR used by the paper's w_T when no value is given.
         selection_window_subframes: theta, subframes in the SPS selection window (100 = RRI).
         channel_gain: R_ch of the paper's throughput (bit/s per RB).
+        link_power_dbm: the power of the link whose collision term is tabulated (None: the
+            network's ``tx_power_dbm``); the interferers and the sensing send at
+            ``tx_power_dbm``.
     """
 
     carrier_hz: float = 5.91e9
@@ -64,6 +67,7 @@ class Cv2xParams:
     channel_busy_ratio: float = 0.0
     selection_window_subframes: int = 100
     channel_gain: float = 180e3
+    link_power_dbm: float | None = None
 
     def __post_init__(self) -> None:
         if self.pathloss_model not in ("winner_b1", "generic"):
