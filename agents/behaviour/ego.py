@@ -376,7 +376,14 @@ class EgoAgent(AgentBehaviour):
                 budget = max(MIN_STRIPE_BYTES, tb - FRAME_CHUNK_OVERHEAD_BYTES)
                 if budget not in cache:
                     chunks = frame_to_chunks(
-                        image, "x", 0, 0, 0.0, 0, max_jpeg_bytes=budget, quality=r.jpeg_quality
+                        image,
+                        sender="vehicle_99",
+                        seq=0,
+                        step=0,
+                        time_s=0.0,
+                        frame_id=0,
+                        max_jpeg_bytes=budget,
+                        quality=r.jpeg_quality,
                     )
                     cache[budget] = [len(encode(c)) for c in chunks]
                 return cache[budget]

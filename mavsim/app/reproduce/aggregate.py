@@ -107,11 +107,14 @@ def policy_table(
     rows: dict[str, list[dict[str, float | None]]] = {}
     pdr: dict[str, list[float | None]] = {}
     helpers: dict[str, list[float]] = {}
+    granted: dict[str, list[float | None]] = {}
     for p in policies:
         rows[p] = [block_metrics(by[p][s]["cooperative"]) for s in seeds]
         pdr[p] = [by[p][s]["packet_delivery_ratio"] for s in seeds]
         # helpers whose detections or frames reached the ego at least once
         helpers[p] = [float(len(by[p][s]["ego_plus"])) for s in seeds]
+        # granted helper-steps whose data reached the ego whole (None: nothing granted)
+        granted[p] = [(by[p][s].get("granted_delivery") or {}).get("ratio") for s in seeds]
     ego = [block_metrics(by[policies[0]][s]["ego_only"]) for s in seeds] if seeds else []
     f1 = {p: [r["f1"] for r in rows[p]] for p in policies}
     ego_f1 = [r["f1"] for r in ego]
@@ -121,6 +124,9 @@ def policy_table(
         "policies": {p: _ci_metrics(rows[p]) for p in policies},
         "pdr": {p: mean_ci(pdr[p]) for p in policies},
         "helpers_delivering": {p: mean_ci(helpers[p]) for p in policies},
+        "granted_delivery": {
+            p: mean_ci([g for g in granted[p] if g is not None]) for p in policies
+        },
         "f1_gain_vs_ego": {p: paired_diff_ci(f1[p], ego_f1) for p in policies},
         "f1_diff_vs_first": {p: paired_diff_ci(f1[policies[0]], f1[p]) for p in policies[1:]},
         "per_seed_f1": {**f1, "ego": ego_f1},

@@ -143,13 +143,14 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
         lines += [
             "",
             f"| {titles[name]} | ego IoU (TP) | IoU over truths | IoU_s | recall | F1 | "
-            "F1 gain vs ego | PDR | helpers delivering | paper |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "F1 gain vs ego | PDR | helpers delivering | granted delivery | paper |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         e = t["ego_only"]
         lines.append(
             f"| ego alone | {fmt_ci(e['iou'])} | {fmt_ci(e['iou_over_truth'])} | "
-            f"{fmt_ci(e['best_iou'])} | {fmt_ci(e['recall'])} | {fmt_ci(e['f1'])} | - | - | - | - |"
+            f"{fmt_ci(e['best_iou'])} | {fmt_ci(e['recall'])} | {fmt_ci(e['f1'])} | - | - | - | - "
+            "| - |"
         )
         for p, ms in t["policies"].items():
             lines.append(
@@ -157,6 +158,7 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
                 f"{fmt_ci(ms['best_iou'])} | {fmt_ci(ms['recall'])} | {fmt_ci(ms['f1'])} | "
                 f"{fmt_ci(t['f1_gain_vs_ego'][p])} | {fmt_ci(t['pdr'][p])} | "
                 f"{fmt_ci(t['helpers_delivering'][p], '.1f')} | "
+                f"{fmt_ci(t['granted_delivery'][p])} | "
                 f"{_paper(t.get('paper', {}).get(p))} |"
             )
         comp = t.get("comparisons", {})
