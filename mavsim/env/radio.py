@@ -30,6 +30,7 @@ def link_params(radio: Any, traffic: Any, lanes: int) -> Cv2xParams:
         collision_model=radio.collision_model,
         pathloss_model=radio.pathloss_model,
         density_per_m=float(traffic.density_per_km_per_lane) * lanes / 1000.0,
+        collision_at_link_power=True,
     )
 
 

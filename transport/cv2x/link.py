@@ -113,7 +113,7 @@ class LinkModel:
         if p.collision_model == "paper":
             w_t = available_rbs(p.selection_window_subframes, p.subchannels, cbr)
             return np.broadcast_to(paper_collision_error(w_t, n_transmitters), distance_m.shape)
-        if tx_power_dbm is None:
+        if tx_power_dbm is None or not p.collision_at_link_power:
             curve = collision_table(p)
             return np.interp(distance_m, curve.distance_m, curve.collision)
         pt = np.broadcast_to(np.asarray(tx_power_dbm, dtype=np.float64), distance_m.shape)
@@ -166,7 +166,7 @@ class LinkModel:
             d,
             n_transmitters,
             p.channel_busy_ratio if cbr is None else cbr,
-            None if tx_power_dbm is None else pt_arr,
+            pt_arr,
         )
         d_er = d_col * d_sen
         if p.combination == "paper":

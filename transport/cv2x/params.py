@@ -41,6 +41,8 @@ class Cv2xParams:
         link_power_dbm: the power of the link whose collision term is tabulated (None: the
             network's ``tx_power_dbm``); the interferers and the sensing send at
             ``tx_power_dbm``.
+        collision_at_link_power: evaluate the collision term at each link's power (one cached
+            table per 1 dB, about 1 s each to build) instead of at ``tx_power_dbm``.
     """
 
     carrier_hz: float = 5.91e9
@@ -68,6 +70,7 @@ class Cv2xParams:
     selection_window_subframes: int = 100
     channel_gain: float = 180e3
     link_power_dbm: float | None = None
+    collision_at_link_power: bool = False
 
     def __post_init__(self) -> None:
         if self.pathloss_model not in ("winner_b1", "generic"):
