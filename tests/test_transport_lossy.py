@@ -111,7 +111,7 @@ def test_zero_loss_at_pdr_one_and_full_loss_at_zero():
     assert got == [] and rx.drops[0].cause == "fixed"
 
 
-def test_messages_split_by_transport_block_and_detections_are_one_packet():
+def test_messages_split_by_transport_block_detections_too():
     tx, _rx, got = _pair(FixedPdrLinkModel(1.0))
     image = np.random.default_rng(0).integers(0, 255, (64, 96, 3), dtype=np.uint8)
     chunk = frame_to_chunks(
@@ -132,7 +132,8 @@ def test_messages_split_by_transport_block_and_detections_are_one_packet():
         tuple(ImageBox("p", 0, 0, 1, 1, 0.5) for _ in range(40)),
     )
     assert len(encode(det)) > transport_block_bytes(10)
-    assert tx.send("det", det, step=0, position_m=(0, 0), tx_power_dbm=23, resource_blocks=10) == 1
+    n_det = tx.send("det", det, step=0, position_m=(0, 0), tx_power_dbm=23, resource_blocks=10)
+    assert n_det == -(-len(encode(det)) // transport_block_bytes(10)) > 1  # cut like any message
     assert got[-1] == det
 
 
