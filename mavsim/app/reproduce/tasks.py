@@ -161,6 +161,7 @@ def _episode(task: dict[str, Any], detector: Any = None) -> dict[str, Any]:
         "message_delivery_ratio",
         "throughput_bps",
         "energy_j",
+        "granted_delivery",
         "lost_messages_by_cause",
         "helpers_used",
         "truth",
