@@ -77,7 +77,7 @@ SHORT: dict[str, list[str] | str] = {
         "allocate", "--instance", str(REPO / "examples/alloc.json"), "--json",
     ],
     "mavsim bench allocation --json": "tests/test_allocation_cli.py",
-    "mavsim eval-detector --seeds 0-11 --json": "tests/test_detector.py",
+    "mavsim eval-detector --json": "tests/test_detector.py",
     "mavsim train-detector --seed 0": "training (minutes)",
     "mavsim train-detector --preset fast": "training (minutes)",
     "mavsim bench detector --json": "tests/test_detector.py",

@@ -47,14 +47,18 @@ def test_explicit_vehicles_and_pedestrians_are_placed_exactly() -> None:
     world = World.from_scene(scene)
     v = world.vehicles
     start = scene.ego.start_m
-    np.testing.assert_allclose(v.s0_m, [start, start + 40, start + 20, start + 60])
-    np.testing.assert_array_equal(v.lane, [1, 2, 1, 1])
+    # the placed vehicles first; after them only the default scene's incident (stopped) vehicles
+    np.testing.assert_allclose(v.s0_m[:4], [start, start + 40, start + 20, start + 60])
+    np.testing.assert_array_equal(v.lane[:4], [1, 2, 1, 1])
+    assert np.all(v.speed_mps[4:] == 0.0)
     assert v.speed_mps[1] == 22.0 and v.length_m[2] == scene.traffic.types["truck"].length_m
     # the truck does not volunteer: vehicle_1 is the car at 40 m, vehicle_2 the one at 60 m
     assert list(world.volunteers) == [1, 3]
     half = world.road.half_width_m
-    np.testing.assert_allclose(world.pedestrians.s0_m, [start + 70.0])
-    np.testing.assert_allclose(world.pedestrians.l0_m, [-(half + 1.0)])
+    # the placed pedestrian first, then only the incident's people (beside its stopped vehicles)
+    np.testing.assert_allclose(world.pedestrians.s0_m[:1], [start + 70.0])
+    np.testing.assert_allclose(world.pedestrians.l0_m[:1], [-(half + 1.0)])
+    assert np.all(world.pedestrians.s0_m[1:] >= v.s0_m[4:].min() - 20.0)
 
 
 @pytest.mark.parametrize(

@@ -68,10 +68,14 @@ def test_a_scenario_places_exactly_and_keeps_every_other_default(mavsim_scenario
         assert getattr(scene, section) == getattr(default, section), section
     world = World.from_scene(scene)
     start = scene.ego.start_m
-    np.testing.assert_allclose(world.vehicles.s0_m, [start, start + 40, start + 20])
-    assert list(world.vehicles.lane) == [1, 2, 1] and list(world.volunteers) == [1]
+    # the placed vehicles first; after them only the default scene's incident (stopped) vehicles
+    np.testing.assert_allclose(world.vehicles.s0_m[:3], [start, start + 40, start + 20])
+    assert np.all(world.vehicles.speed_mps[3:] == 0.0)
+    assert list(world.vehicles.lane[:3]) == [1, 2, 1] and list(world.volunteers) == [1]
     assert world.vehicles.length_m[2] == default.traffic.types["truck"].length_m
-    assert len(world.pedestrians) == 1 and world.pedestrians.l0_m[0] < -world.road.half_width_m
+    n_incident = len(world.pedestrians) - 1  # the default scene's incident keeps its people
+    assert n_incident == sum(i.pedestrians for i in default.incidents)
+    assert world.pedestrians.l0_m[0] < -world.road.half_width_m
     assert Scenario().build() == default  # nothing placed: the default scene
 
 
