@@ -60,6 +60,10 @@ def ctl_key(run: str) -> str:
     return f"mavsim/{run}/ctl"
 
 
+LEASE_MS = 60_000
+"""zenoh link lease in ms (zenoh's default is 10 000)."""
+
+
 def zenoh_config(
     *,
     listen: list[str] | None = None,
@@ -79,6 +83,10 @@ def zenoh_config(
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps("peer"))
         conf.insert_json5("scouting/multicast/enabled", "false")
+        # a link counts as lost only after LEASE_MS without a keep-alive: a worker starved of
+        # CPU (a loaded machine) must not look dead; a process that exits or is killed closes
+        # its connection and its liveliness token goes at once, whatever the lease
+        conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
     if listen is not None:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect is not None:
