@@ -601,6 +601,19 @@ def _as_mask(result: Any, n: int) -> np.ndarray | None:
     return None
 
 
+def _timed_call(fn: Any, problem: Any, seed: int, what: str, max_call_s: float, fix: str) -> Any:
+    """``fn(problem)`` (with a fresh seeded ``rng`` where it takes one), checked for global RNG
+    use and for ``max_call_s``; ``fix`` says what to do when it is too slow."""
+    args = {"rng": np.random.default_rng(seed)} if _takes_rng(fn) else {}
+    t0 = time.perf_counter()
+    with _no_global_rng(what):
+        out = fn(problem, **args)
+    took = time.perf_counter() - t0
+    if took > max_call_s:
+        raise ConformanceError(f"{what} took {took:.2f} s (allowed {max_call_s:g} s). Fix: {fix}")
+    return out
+
+
 def check_selection_solver(
     fn: Callable[..., Any], *, seed: int = 0, max_call_s: float = 2.0, repeat: bool = True
 ) -> None:
@@ -624,17 +637,14 @@ def check_selection_solver(
         what = f"{name} on {label}"
 
         def run(p: Any = problem, what: str = what) -> Any:
-            args = {"rng": np.random.default_rng(seed)} if _takes_rng(fn) else {}
-            t0 = time.perf_counter()
-            with _no_global_rng(what):
-                out = fn(p, **args)
-            took = time.perf_counter() - t0
-            if took > max_call_s:
-                raise ConformanceError(
-                    f"{what} took {took:.2f} s (allowed {max_call_s:g} s). Fix: bound the "
-                    "search (the ego decides within a step), or raise max_call_s"
-                )
-            return out
+            return _timed_call(
+                fn,
+                p,
+                seed,
+                what,
+                max_call_s,
+                "bound the search (the ego decides within a step), or raise max_call_s",
+            )
 
         try:
             result = run()
@@ -754,17 +764,9 @@ def check_allocation_solver(
         what = f"{name} on {label}"
 
         def run(p: Any = problem, what: str = what) -> Any:
-            args = {"rng": np.random.default_rng(seed)} if _takes_rng(fn) else {}
-            t0 = time.perf_counter()
-            with _no_global_rng(what):
-                out = fn(p, **args)
-            took = time.perf_counter() - t0
-            if took > max_call_s:
-                raise ConformanceError(
-                    f"{what} took {took:.2f} s (allowed {max_call_s:g} s). Fix: fewer "
-                    "iterations or starts, or raise max_call_s"
-                )
-            return out
+            return _timed_call(
+                fn, p, seed, what, max_call_s, "fewer iterations or starts, or raise max_call_s"
+            )
 
         try:
             result = run()
