@@ -95,3 +95,81 @@ def test_payload_floors_hold():
         assert np.all(rr.rbs >= [12, 8, 1]), s
     with pytest.raises(AllocationError, match="minimum blocks"):
         AllocationProblem.create([50.0, 60.0], 100.0, 10, w_floor=[6, 6])
+
+
+FLOOR_CASES = [(comb, obj) for comb in ("paper", "independent") for obj in ("sum", "ee")]
+
+
+@pytest.mark.parametrize(("comb", "obj"), FLOOR_CASES)
+def test_gap_zero_with_payload_floors_per_helper(comb, obj):
+    """Per-helper block and power floors (the payload allocation's form), budget binding."""
+    rng = np.random.default_rng(11)
+    m = 3
+    p_floor = rng.uniform(0.0, 12.0, m).round(1)
+    need = float(np.sum(10 ** (p_floor / 10)))
+    prob = AllocationProblem.create(
+        rng.uniform(150, 420, m),
+        need * 1.6,
+        9,
+        p_min_dbm=p_floor,
+        w_floor=[1, 3, 2],
+        channel={"combination": comb},
+        objective=obj,
+    )
+    r = solve(prob, "exact", grid=7, polish=False)
+    ref = exhaustive(prob, 7)
+    assert r.status == "optimal"
+    assert r.objective == pytest.approx(ref, rel=1e-9, abs=0)
+    assert r.bound <= ref * (1 + 1e-9)
+    assert np.all(r.power_dbm >= p_floor - 1e-9) and np.all(r.rbs >= [1, 3, 2])
+
+
+def continuous_reference(prob: AllocationProblem, points: int) -> float:
+    """M = 2: every block split x a dense continuous power mesh (points^2), budget enforced."""
+    lo, hi = prob.p_min_mw, prob.p_max_mw
+    p0 = np.linspace(lo[0], hi[0], points)
+    p1 = np.linspace(lo[1], hi[1], points)
+    a, b = np.meshgrid(p0, p1, indexing="ij")
+    pts = np.stack([a.ravel(), b.ravel()], axis=1)
+    pts = pts[pts.sum(axis=1) <= prob.P_T_mw]
+    best = -np.inf
+    for x in range(prob.free_rbs + 1):
+        w = prob.w_floor + np.array([x, prob.free_rbs - x])
+        best = max(best, max(prob.evaluate(w, p).objective for p in pts))
+    return best
+
+
+@pytest.mark.parametrize(("comb", "obj"), FLOOR_CASES)
+def test_continuous_bound_holds_over_a_dense_mesh(comb, obj):
+    """The bound on the continuous problem is above every continuous point tried, the
+    polished result and the continuous solvers', and not far above the grid optimum."""
+    prob = AllocationProblem.create(
+        [180.0, 330.0],
+        30.0,
+        6,
+        channel={"combination": comb},
+        objective=obj,
+    )
+    r = solve(prob, "exact")
+    cb = r.info["continuous_bound"]
+    assert cb >= continuous_reference(prob, 120) * (1 - 1e-12)
+    assert cb >= r.objective * (1 - 1e-12)
+    assert cb >= solve(prob, "reference", rng=np.random.default_rng(0)).objective
+    assert r.info["continuous_gap"] < 0.1
+
+
+def test_bound_stays_valid_when_the_node_limit_stops_the_search():
+    rng = np.random.default_rng(3)
+    prob = AllocationProblem.create(
+        rng.uniform(150, 400, 3),
+        12.0,
+        6,
+        channel={"combination": "independent"},
+        objective="ee",
+    )
+    ref = exhaustive(prob, 9)
+    for nodes in (1, 3, 4000):
+        r = solve(prob, "exact", grid=9, polish=False, max_nodes=nodes)
+        assert r.bound >= ref * (1 - 1e-12), nodes
+        assert r.objective <= ref * (1 + 1e-12), nodes
+        assert (r.status == "optimal") == (r.info["relative_gap"] <= 1e-9)

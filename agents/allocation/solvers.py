@@ -388,7 +388,7 @@ def solve_exact(
 ) -> Raw:
     """The global optimum on a log power grid with a certified upper bound (``exact.py``)."""
     c = p.channel
-    w, pw, grid_val, bound, val, visited, solves = exact_allocation(
+    w, pw, grid_val, bound, cont, val, visited, solves = exact_allocation(
         -p.pathloss_db - p.shadowing_db - c.P_SEN_dbm,
         float(c.sigma_db),
         0 if c.erf == "exact" else 1,
@@ -413,6 +413,8 @@ def solve_exact(
         "grid_optimum": float(grid_val),
         "polish_gain": float((val - grid_val) / max(abs(grid_val), 1e-300)),
         "relative_gap": float(gap),
+        "continuous_bound": float(cont),
+        "continuous_gap": float((cont - val) / max(abs(val), 1e-300)),
         "grid_points": int(grid),
         "vertices_solved": int(visited),
         "nodes": int(solves),

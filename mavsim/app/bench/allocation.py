@@ -32,16 +32,45 @@ SWEEP_PT_MW = 500.0
 
 
 def random_problem(
-    rng: np.random.Generator, m: int, combination: str, objective: str, w_min: int = 1
+    rng: np.random.Generator,
+    m: int,
+    combination: str,
+    objective: str,
+    w_min: int = 1,
+    floors: bool = False,
 ) -> AllocationProblem:
-    """Helpers 10-400 m from the ego, w_T in [M w_min + 1, 60], P_T in [M, 200 M] mW."""
-    from agents.allocation import AllocationProblem
+    """Helpers 10-400 m from the ego, w_T in [M w_min + 1, 60], P_T in [M, 200 M] mW.
 
+    With ``floors`` (payload-style): per helper a block floor in 1..6 and a power floor in
+    0..16 dBm, w_T in [sum floors + 1, sum floors + 60], P_T between the power floors' sum
+    and M x 200 mW (drawn after the plain instance's numbers, so the geometry is the same)."""
+    import numpy as np
+
+    from agents.allocation import AllocationProblem
+    from transport.units import dbm_to_mw
+
+    d = rng.uniform(10.0, 400.0, m)
+    p_t = float(rng.uniform(m * 1.0, m * 200.0))
+    w_t = int(rng.integers(m * w_min + 1, max(m * w_min + 2, 61)))
+    if not floors:
+        return AllocationProblem.create(
+            distances_m=d,
+            P_T_mw=p_t,
+            w_T=w_t,
+            w_min=w_min,
+            channel={"combination": combination},
+            objective=objective,
+        )
+    w_floor = rng.integers(1, 7, m)
+    p_floor = np.round(rng.uniform(0.0, 16.0, m), 1)
+    need = float(np.sum(dbm_to_mw(p_floor)))
     return AllocationProblem.create(
-        distances_m=rng.uniform(10.0, 400.0, m),
-        P_T_mw=float(rng.uniform(m * 1.0, m * 200.0)),
-        w_T=int(rng.integers(m * w_min + 1, max(m * w_min + 2, 61))),
+        distances_m=d,
+        P_T_mw=float(rng.uniform(need, max(need, m * 200.0))),
+        w_T=int(w_floor.sum() + rng.integers(1, 61)),
         w_min=w_min,
+        w_floor=w_floor,
+        p_min_dbm=p_floor,
         channel={"combination": combination},
         objective=objective,
     )
@@ -97,8 +126,10 @@ def run_allocation_benchmark(
     objective: str = "sum",
     seed: int = 0,
     paper_options: dict[str, Any] | None = None,
+    floors: bool = False,
 ) -> dict[str, Any]:
-    """Sweeps (mean over ``sweep_reps`` helper draws) and gaps to ``exact`` (certified)."""
+    """Sweeps (mean over ``sweep_reps`` helper draws) and gaps to ``exact`` (certified);
+    ``floors``: the gap instances carry payload-style per-helper block and power floors."""
     import numpy as np
 
     from agents.allocation import solve
@@ -142,11 +173,13 @@ def run_allocation_benchmark(
     worst = {"paper": 0.0}
     optimal = 0
     cert_gaps: list[float] = []
+    cont_gaps: list[float] = []
     for k in range(instances):
-        prob = random_problem(rng, int(rng.integers(1, 11)), combination, objective)
+        prob = random_problem(rng, int(rng.integers(1, 11)), combination, objective, 1, floors)
         g = solve(prob, "exact")
         optimal += g.status == "optimal"
         cert_gaps.append(float(g.info["relative_gap"]))
+        cont_gaps.append(float(g.info["continuous_gap"]))
         times["exact"].append(g.time_s)
         gaps["exact"].append(0.0)
         for s in GAP_SOLVERS:
@@ -182,6 +215,7 @@ def run_allocation_benchmark(
     return {
         "combination": combination,
         "objective": objective,
+        "floors_drawn": floors,
         "paper_options": dict(paper_options or {}),
         "sweeps": sweeps,
         "gaps": rows,
@@ -194,6 +228,9 @@ def run_allocation_benchmark(
             "exact_p50_ok": exact["p50_ms"] <= FLOOR_P50_MS,
             "exact_optimal_share": optimal / max(instances, 1),
             "exact_max_certified_gap": max(cert_gaps) if cert_gaps else 0.0,
+            "exact_p99_ms": exact["p99_ms"],
+            "exact_continuous_gap_p50": float(np.median(cont_gaps)) if cont_gaps else 0.0,
+            "exact_continuous_gap_max": max(cont_gaps) if cont_gaps else 0.0,
         },
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
     }
@@ -214,6 +251,12 @@ def bench_allocation_command(
     paper_j0: Annotated[
         int, typer.Option(min=0, max=1000, help="paper's FW step 2/(j + j0 + 2); 0 = Algorithm 1.")
     ] = 0,
+    floors: Annotated[
+        bool,
+        typer.Option(
+            "--floors", help="Gap instances with payload-style block and power floors per helper."
+        ),
+    ] = False,
     json_: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Allocation: the paper's sweeps (paper, uniform, random) and gaps to the global optimum."""
@@ -226,7 +269,7 @@ def bench_allocation_command(
     t0 = time.perf_counter()
     opts: dict[str, Any] = {"starts": paper_starts, "j0": paper_j0}
     res = run_allocation_benchmark(
-        instances, reference_instances, sweep_reps, combination, objective, seed, opts
+        instances, reference_instances, sweep_reps, combination, objective, seed, opts, floors
     )
     res["elapsed_s"] = round(time.perf_counter() - t0, 1)
     if json_:
@@ -258,9 +301,13 @@ def bench_allocation_command(
     f = res["floors"]
     gap_ok = "ok" if f["paper_mean_gap_ok"] else "FAIL"
     p50_ok = "ok" if f["paper_p50_ok"] else "FAIL"
+    ex_ok = "ok" if f["exact_p50_ok"] else "FAIL"
     con.print(
         f"floors: paper mean gap {f['paper_mean_gap']:.2e} ({gap_ok} <= 0.5 %), "
         f"p50 {f['paper_p50_ms']:.3f} ms ({p50_ok} <= 1 ms); exact p50 "
-        f"{f['exact_p50_ms']:.3f} ms, optimal {f['exact_optimal_share']:.3f}; "
+        f"{f['exact_p50_ms']:.3f} ms ({ex_ok} <= 1 ms), p99 {f['exact_p99_ms']:.3f} ms, "
+        f"optimal {f['exact_optimal_share']:.3f} (max certified gap "
+        f"{f['exact_max_certified_gap']:.1e}), gap to the continuous bound p50 "
+        f"{f['exact_continuous_gap_p50']:.1e} max {f['exact_continuous_gap_max']:.1e}; "
         f"{res['elapsed_s']} s on {res['machine']}"
     )
