@@ -195,6 +195,69 @@ def _score_order(scores: np.ndarray) -> np.ndarray:
     return np.argsort(-scores, kind="stable")
 
 
+def _distinct(cols: np.ndarray) -> bool:
+    """True when no column index repeats."""
+    return len(set(cols.tolist())) == cols.size
+
+
+def greedy_nearest(cost: np.ndarray, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy assignment on a cost matrix (n, m), inf where a pair may not match: predictions
+    in ``order`` each take the free column of least cost (ties: the lower column).
+
+    Returns:
+        (gt_index (n,) int, -1 where unmatched; cost (n,) of the matched pair, NaN where not).
+    """
+    n, m = cost.shape
+    gt_index = np.full(n, -1, np.int64)
+    err = np.full(n, np.nan)
+    if n == 0 or m == 0:
+        return gt_index, err
+    best = np.argmin(cost, axis=1)
+    val = cost[np.arange(n), best]
+    hit = np.isfinite(val)
+    if _distinct(best[hit]):  # nobody wants another's column: greedy takes each row's best
+        gt_index[hit], err[hit] = best[hit], val[hit]
+        return gt_index, err
+    free = np.ones(m, bool)
+    for k in order:
+        cand = np.where(free, cost[k], np.inf)
+        j = int(np.argmin(cand))
+        if np.isfinite(cand[j]):
+            free[j] = False
+            gt_index[k], err[k] = j, cand[j]
+    return gt_index, err
+
+
+def greedy_best(
+    score: np.ndarray, order: np.ndarray, threshold: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy assignment on a similarity matrix (n, m) >= 0: predictions in ``order`` each take
+    the free column of highest score if it is >= ``threshold`` (ties: the lower column).
+
+    Returns:
+        (gt_index (n,) int, -1 where unmatched; score (n,) of the matched pair, 0 where not).
+    """
+    n, m = score.shape
+    gt_index = np.full(n, -1, np.int64)
+    out = np.zeros(n)
+    if n == 0 or m == 0:
+        return gt_index, out
+    best = np.argmax(score, axis=1)
+    val = score[np.arange(n), best]
+    hit = val >= threshold
+    if _distinct(best[hit]):  # nobody wants another's column: greedy takes each row's best
+        gt_index[hit], out[hit] = best[hit], val[hit]
+        return gt_index, out
+    free = np.ones(m, bool)
+    for k in order:  # one pass per prediction; vectorised over ground truth
+        cand = np.where(free, score[k], -1.0)
+        j = int(np.argmax(cand))
+        if cand[j] >= threshold:
+            free[j] = False
+            gt_index[k], out[k] = j, cand[j]
+    return gt_index, out
+
+
 def match_boxes(
     pred_boxes: np.ndarray,
     pred_scores: np.ndarray,
@@ -228,17 +291,12 @@ def match_boxes(
     pred, gt = _boxes("pred_boxes", pred_boxes), _boxes("gt_boxes", gt_boxes)
     scores = _scores("pred_scores", pred_scores, pred.shape[0])
     n, m = pred.shape[0], gt.shape[0]
-    gt_index = np.full(n, -1, np.int64)
-    iou_out = np.zeros(n)
     if n and m:
-        iou = box_iou_matrix(pred, gt)
-        free = np.ones(m, bool)
-        for k in _score_order(scores):  # one pass per prediction; vectorised over ground truth
-            cand = np.where(free, iou[k], -1.0)
-            j = int(np.argmax(cand))
-            if cand[j] >= iou_threshold:
-                free[j] = False
-                gt_index[k], iou_out[k] = j, cand[j]
+        gt_index, iou_out = greedy_best(
+            box_iou_matrix(pred, gt), _score_order(scores), iou_threshold
+        )
+    else:
+        gt_index, iou_out = np.full(n, -1, np.int64), np.zeros(n)
     ignored = None
     if ignore_boxes is not None:
         ign = _boxes("ignore_boxes", ignore_boxes)
@@ -284,58 +342,72 @@ def match_bev(
         MetricsError: bad shapes, non-finite values or negative gates.
     """
     pred, gt = _points("pred_xy_m", pred_xy_m), _points("gt_xy_m", gt_xy_m)
+    origin = _origin(origin_xy_m)
+    scores = _scores("pred_scores", pred_scores, pred.shape[0])
+    ign = None if ignore_xy_m is None else _points("ignore_xy_m", ignore_xy_m)
+    truth = gt if ign is None else np.concatenate([gt, ign])
+    cost = _bev_cost(pred, truth, origin, gate_m, gate_rel, depth_gate_per_m2)
+    m = gt.shape[0]
+    ign_cols = None if ign is None else np.arange(m, truth.shape[0])
+    return _bev_match(pred, _score_order(scores), truth, cost, np.arange(m), ign_cols, footprint_m)
+
+
+def _origin(origin_xy_m: np.ndarray) -> np.ndarray:
     origin = np.asarray(origin_xy_m, dtype=np.float64).reshape(-1)
     if origin.shape != (2,) or not np.isfinite(origin).all():
         raise MetricsError(f"origin_xy_m: expected 2 finite numbers x, y in m, got {origin}")
-    scores = _scores("pred_scores", pred_scores, pred.shape[0])
-    gate = bev_gate_m(np.hypot(*(gt - origin).T), gate_m, gate_rel)
-    n, m = pred.shape[0], gt.shape[0]
-    gt_index = np.full(n, -1, np.int64)
-    err = np.full(n, np.nan)
-    if n and m:
-        dist = np.hypot(pred[:, None, 0] - gt[None, :, 0], pred[:, None, 1] - gt[None, :, 1])
-        if depth_gate_per_m2 > 0:
-            rel = gt - origin
-            rng = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)
-            ux, uy = rel[:, 0] / rng, rel[:, 1] / rng
-            dx = pred[:, None, 0] - gt[None, :, 0]
-            dy = pred[:, None, 1] - gt[None, :, 1]
-            along = np.abs(dx * ux[None, :] + dy * uy[None, :])
-            across = np.abs(dx * uy[None, :] - dy * ux[None, :])
-            gate_along = np.maximum(gate, depth_gate_per_m2 * rng**2)
-            ok = (across <= gate[None, :]) & (along <= gate_along[None, :])
-        else:
-            ok = dist <= gate[None, :]
-        dist = np.where(ok, dist, np.inf)
-        free = np.ones(m, bool)
-        for k in _score_order(scores):
-            cand = np.where(free, dist[k], np.inf)
-            j = int(np.argmin(cand))
-            if np.isfinite(cand[j]):
-                free[j] = False
-                gt_index[k], err[k] = j, cand[j]
+    return origin
+
+
+def _bev_cost(
+    pred: np.ndarray,
+    truth: np.ndarray,
+    origin: np.ndarray,
+    gate_m: float,
+    gate_rel: float,
+    depth_gate_per_m2: float,
+) -> np.ndarray:
+    """(n, m) BEV distance of each prediction to each truth point where the pair lies within
+    that truth's gate (``match_bev``'s rule), inf elsewhere."""
+    gate = bev_gate_m(np.hypot(*(truth - origin).T), gate_m, gate_rel)
+    dx = pred[:, None, 0] - truth[None, :, 0]
+    dy = pred[:, None, 1] - truth[None, :, 1]
+    dist = np.hypot(dx, dy)
+    if depth_gate_per_m2 > 0:
+        rel = truth - origin
+        rng = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)
+        ux, uy = rel[:, 0] / rng, rel[:, 1] / rng
+        along = np.abs(dx * ux[None, :] + dy * uy[None, :])
+        across = np.abs(dx * uy[None, :] - dy * ux[None, :])
+        gate_along = np.maximum(gate, depth_gate_per_m2 * rng**2)
+        ok = (across <= gate[None, :]) & (along <= gate_along[None, :])
+    else:
+        ok = dist <= gate[None, :]
+    return np.where(ok, dist, np.inf)
+
+
+def _bev_match(
+    pred: np.ndarray,
+    order: np.ndarray,
+    truth: np.ndarray,
+    cost: np.ndarray,
+    gt_cols: np.ndarray,
+    ign_cols: np.ndarray | None,
+    footprint_m: float,
+) -> Match:
+    """``match_bev`` on a prepared cost matrix: the ground truth is ``truth[gt_cols]``, the
+    ignore regions ``truth[ign_cols]`` (None: none). A prediction left unmatched is ignored
+    iff some ignore point lies within its gate (a region absorbs any number)."""
+    gt_index, err = greedy_nearest(cost[:, gt_cols], order)
     tp = gt_index >= 0
-    iou = np.zeros(n)
+    iou = np.zeros(pred.shape[0])
     if tp.any():
         a = footprint_boxes(pred[tp], footprint_m)
-        b = footprint_boxes(gt[gt_index[tp]], footprint_m)
+        b = footprint_boxes(truth[gt_cols[gt_index[tp]]], footprint_m)
         iou[tp] = _pair_iou(a, b)
     ignored = None
-    if ignore_xy_m is not None:
-        ign = _points("ignore_xy_m", ignore_xy_m)
-        ignored = np.zeros(n, bool)
-        for k in np.flatnonzero(~tp):  # each alone: a region absorbs any number
-            second = match_bev(
-                pred[k : k + 1],
-                scores[k : k + 1],
-                ign,
-                origin,
-                gate_m,
-                gate_rel,
-                footprint_m,
-                depth_gate_per_m2=depth_gate_per_m2,
-            )
-            ignored[k] = bool(second.tp[0])
+    if ign_cols is not None:
+        ignored = ~tp & np.isfinite(cost[:, ign_cols]).any(axis=1)
     return Match(tp=tp, gt_index=gt_index, iou=iou, error_m=err, ignored=ignored)
 
 
@@ -356,6 +428,92 @@ def match_bev_iou(
         iou_threshold,
         ignore_boxes=None if ignore_xy_m is None else footprint_boxes(ignore_xy_m, footprint_m),
     )
+
+
+@dataclass(frozen=True)
+class BevMatches:
+    """One prediction set matched against one truth by every BEV rule of the episode score.
+
+    Attributes:
+        primary: ``match_bev`` against the seen truth, the unseen truth ignore regions.
+        by_iou: threshold -> ``match_bev_iou`` against the same truth and ignore regions.
+        all: ``match_bev`` against all the truth, no ignore regions.
+    """
+
+    primary: Match
+    by_iou: dict[float, Match]
+    all: Match
+
+
+def match_bev_rules(
+    pred_xy_m: np.ndarray,
+    pred_scores: np.ndarray,
+    truth_xy_m: np.ndarray,
+    seen: np.ndarray,
+    origin_xy_m: np.ndarray,
+    iou_thresholds: tuple[float, ...] = (),
+    depth_gate_per_m2: float = 0.0,
+    footprint_m: float = DEFAULT_FOOTPRINT_M,
+    gate_m: float = 1.5,
+    gate_rel: float = 0.08,
+) -> BevMatches:
+    """``match_bev`` (seen truth, unseen ignored), ``match_bev_iou`` at each of
+    ``iou_thresholds`` (the same) and ``match_bev`` against all the truth, from one set of
+    pairwise distances and footprint overlaps: the same matches as the three calls.
+
+    Args:
+        pred_xy_m: (n, 2) predicted foot points, m.
+        pred_scores: (n,) their scores.
+        truth_xy_m: (p, 2) true foot points, m.
+        seen: (p,) bool, the truth points that count (the rest are ignore regions).
+        origin_xy_m: (2,) the observer, m.
+        iou_thresholds: footprint IoU thresholds of ``match_bev_iou``.
+        depth_gate_per_m2: ``match_bev``'s depth gate.
+        footprint_m: footprint side, m.
+        gate_m, gate_rel: ``match_bev``'s gate.
+
+    Raises:
+        MetricsError: bad shapes or values.
+    """
+    pred, truth = _points("pred_xy_m", pred_xy_m), _points("truth_xy_m", truth_xy_m)
+    origin = _origin(origin_xy_m)
+    scores = _scores("pred_scores", pred_scores, pred.shape[0])
+    seen_b = np.asarray(seen, dtype=bool).reshape(-1)
+    if seen_b.shape[0] != truth.shape[0]:
+        raise MetricsError(f"seen: expected {truth.shape[0]} flags, got {seen_b.shape[0]}")
+    for t in iou_thresholds:
+        if not 0.0 < t <= 1.0:
+            raise MetricsError(f"iou_threshold: must be in (0, 1], got {t}")
+    order = _score_order(scores)
+    gt_cols, ign_cols = np.flatnonzero(seen_b), np.flatnonzero(~seen_b)
+    cost = _bev_cost(pred, truth, origin, gate_m, gate_rel, depth_gate_per_m2)
+    primary = _bev_match(pred, order, truth, cost, gt_cols, ign_cols, footprint_m)
+    every = _bev_match(pred, order, truth, cost, np.arange(truth.shape[0]), None, footprint_m)
+    by_iou: dict[float, Match] = {}
+    if iou_thresholds:
+        fp_pred = footprint_boxes(pred, footprint_m)
+        fp_truth = footprint_boxes(truth, footprint_m)
+        iou = box_iou_matrix(fp_pred, fp_truth[gt_cols])
+        crowd = crowd_overlap(fp_pred, fp_truth[ign_cols]) if ign_cols.size else None
+        for t in iou_thresholds:
+            by_iou[t] = _iou_match(iou, crowd, order, t)
+    return BevMatches(primary, by_iou, every)
+
+
+def _iou_match(
+    iou: np.ndarray, crowd: np.ndarray | None, order: np.ndarray, threshold: float
+) -> Match:
+    """``match_boxes`` on a prepared IoU matrix and crowd overlap (None: no ignore region)."""
+    n = iou.shape[0]
+    if iou.shape[1]:
+        gt_index, iou_out = greedy_best(iou, order, threshold)
+    else:
+        gt_index, iou_out = np.full(n, -1, np.int64), np.zeros(n)
+    ignored = np.zeros(n, bool)
+    left = np.flatnonzero(gt_index < 0)
+    if left.size and crowd is not None:
+        ignored[left] = crowd[left].max(axis=1) >= threshold
+    return Match(tp=gt_index >= 0, gt_index=gt_index, iou=iou_out, ignored=ignored)
 
 
 def average_precision(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float | None:

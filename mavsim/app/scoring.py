@@ -18,10 +18,10 @@ from agents.fusion import WorldDetections, from_message, fuse
 from mavsim.env import EGO
 from mavsim.env.roi import in_roi
 from mavsim.metrics import (
+    BevMatches,
     DetectionTally,
     box_iou_matrix,
-    match_bev,
-    match_bev_iou,
+    match_bev_rules,
     match_boxes,
 )
 from mavsim.scene.schema import Scene
@@ -80,6 +80,21 @@ class Tallies:
     steps: int = 0
     depth_gate_per_m2: float = DEPTH_GATE_PX / (277.0 * 1.4)
 
+    def match(
+        self, xy: np.ndarray, scores: np.ndarray, truth: dict[str, np.ndarray], ego_xy: Any
+    ) -> BevMatches:
+        """Ground-plane detections matched by every BEV rule of these tallies (the same for
+        every ``Tallies`` of an episode: one match serves several sources' tallies)."""
+        return match_bev_rules(
+            xy,
+            scores,
+            truth["feet_xy_m"],
+            truth["visible_any"],
+            ego_xy,
+            iou_thresholds=tuple(self.bev_iou),
+            depth_gate_per_m2=self.depth_gate_per_m2,
+        )
+
     def add(
         self,
         xy: np.ndarray,
@@ -87,25 +102,25 @@ class Tallies:
         truth: dict[str, np.ndarray],
         ego_xy: tuple[float, float],
         boxes: np.ndarray | None = None,
+        matches: BevMatches | None = None,
     ) -> dict[str, float]:
         """Add one step's ground-plane detections (and, for the ego alone, its image
-        ``boxes``); returns the step's primary precision / recall / F1."""
-        feet = truth["feet_xy_m"]
-        seen = truth["visible_any"]
-        gt, ign = feet[seen], feet[~seen]
-        k = self.depth_gate_per_m2
-        m = match_bev(xy, scores, gt, origin_xy_m=ego_xy, ignore_xy_m=ign, depth_gate_per_m2=k)
-        self.bev.add(m, len(gt), scores)
+        ``boxes``); returns the step's primary precision / recall / F1. ``matches``: what
+        ``match`` returns for these detections, if already computed."""
+        if matches is None:
+            matches = self.match(xy, scores, truth, ego_xy)
+        n_gt, n_all = int(np.count_nonzero(truth["visible_any"])), len(truth["feet_xy_m"])
+        m = matches.primary
+        self.bev.add(m, n_gt, scores)
         for t, tally in self.bev_iou.items():
-            tally.add(match_bev_iou(xy, scores, gt, t, ignore_xy_m=ign), len(gt), scores)
-        allm = match_bev(xy, scores, feet, origin_xy_m=ego_xy, depth_gate_per_m2=k)
-        self.all_peds.add(allm, len(feet), scores)
+            tally.add(matches.by_iou[t], n_gt, scores)
+        self.all_peds.add(matches.all, n_all, scores)
         if boxes is not None:
             self._add_image(boxes, scores, truth)
         self.steps += 1
         kept = m.kept()
         tp = int(np.count_nonzero(m.tp))
-        n_pred, n_gt = int(kept.sum()), len(gt)
+        n_pred = int(kept.sum())
         return {
             "precision": tp / n_pred if n_pred else 1.0,
             "recall": tp / n_gt if n_gt else 1.0,
@@ -278,7 +293,10 @@ class EpisodeScore:
         self.truth_n["cooperative"] += int(np.count_nonzero(truth["visible_any"]))
         self.truth_n["ego"] += int(np.count_nonzero(truth["visible_ego"]))
         own_boxes = own.box_xyxy_px if own.box_xyxy_px is not None else np.zeros((len(own), 4))
-        ego_row = self.ego_t.add(own.foot_xy_m, own.score, truth, ego_xy, boxes=own_boxes)
+        own_m = self.ego_t.match(own.foot_xy_m, own.score, truth, ego_xy)
+        ego_row = self.ego_t.add(
+            own.foot_xy_m, own.score, truth, ego_xy, boxes=own_boxes, matches=own_m
+        )
         row = {f"ego_only/{m}": v for m, v in ego_row.items()}
         fused = ego_step.fused
         fused_boxes = self.in_ego_image(fused, pose)
@@ -289,7 +307,7 @@ class EpisodeScore:
             pair = fuse([own, wd], self.scene.episode.fusion, ego_xy_m=np.array(ego_xy))
             self.pair_t.setdefault(h, self._tally()).add(pair.foot_xy_m, pair.score, truth, ego_xy)
             self.pair_ego_t.setdefault(h, self._tally()).add(
-                own.foot_xy_m, own.score, truth, ego_xy
+                own.foot_xy_m, own.score, truth, ego_xy, matches=own_m
             )
         return row, fused_boxes
 
