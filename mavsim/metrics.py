@@ -346,7 +346,7 @@ def match_bev(
     scores = _scores("pred_scores", pred_scores, pred.shape[0])
     ign = None if ignore_xy_m is None else _points("ignore_xy_m", ignore_xy_m)
     truth = gt if ign is None else np.concatenate([gt, ign])
-    cost = _bev_cost(pred, truth, origin, gate_m, gate_rel, depth_gate_per_m2)
+    cost = _gated_cost(pred, truth, *_gates(truth, origin, gate_m, gate_rel, depth_gate_per_m2))
     m = gt.shape[0]
     ign_cols = None if ign is None else np.arange(m, truth.shape[0])
     return _bev_match(pred, _score_order(scores), truth, cost, np.arange(m), ign_cols, footprint_m)
@@ -359,27 +359,36 @@ def _origin(origin_xy_m: np.ndarray) -> np.ndarray:
     return origin
 
 
-def _bev_cost(
+def _gates(
+    truth: np.ndarray, origin: np.ndarray, gate_m: float, gate_rel: float, depth_gate_per_m2: float
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """``match_bev``'s gates of truth points: (gate (m,), unit line of sight (m, 2) and gate
+    along it (m,), the last two None without a depth gate)."""
+    rel = truth - origin
+    gate = bev_gate_m(np.hypot(*rel.T), gate_m, gate_rel)
+    if not depth_gate_per_m2 > 0:
+        return gate, None, None
+    rng = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)
+    u = np.stack([rel[:, 0] / rng, rel[:, 1] / rng], axis=1)
+    return gate, u, np.maximum(gate, depth_gate_per_m2 * rng**2)
+
+
+def _gated_cost(
     pred: np.ndarray,
     truth: np.ndarray,
-    origin: np.ndarray,
-    gate_m: float,
-    gate_rel: float,
-    depth_gate_per_m2: float,
+    gate: np.ndarray,
+    u: np.ndarray | None,
+    gate_along: np.ndarray | None,
 ) -> np.ndarray:
     """(n, m) BEV distance of each prediction to each truth point where the pair lies within
-    that truth's gate (``match_bev``'s rule), inf elsewhere."""
-    gate = bev_gate_m(np.hypot(*(truth - origin).T), gate_m, gate_rel)
+    that point's gates (``_gates``), inf elsewhere."""
     dx = pred[:, None, 0] - truth[None, :, 0]
     dy = pred[:, None, 1] - truth[None, :, 1]
     dist = np.hypot(dx, dy)
-    if depth_gate_per_m2 > 0:
-        rel = truth - origin
-        rng = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-9)
-        ux, uy = rel[:, 0] / rng, rel[:, 1] / rng
+    if u is not None and gate_along is not None:
+        ux, uy = u[:, 0], u[:, 1]
         along = np.abs(dx * ux[None, :] + dy * uy[None, :])
         across = np.abs(dx * uy[None, :] - dy * ux[None, :])
-        gate_along = np.maximum(gate, depth_gate_per_m2 * rng**2)
         ok = (across <= gate[None, :]) & (along <= gate_along[None, :])
     else:
         ok = dist <= gate[None, :]
@@ -428,92 +437,6 @@ def match_bev_iou(
         iou_threshold,
         ignore_boxes=None if ignore_xy_m is None else footprint_boxes(ignore_xy_m, footprint_m),
     )
-
-
-@dataclass(frozen=True)
-class BevMatches:
-    """One prediction set matched against one truth by every BEV rule of the episode score.
-
-    Attributes:
-        primary: ``match_bev`` against the seen truth, the unseen truth ignore regions.
-        by_iou: threshold -> ``match_bev_iou`` against the same truth and ignore regions.
-        all: ``match_bev`` against all the truth, no ignore regions.
-    """
-
-    primary: Match
-    by_iou: dict[float, Match]
-    all: Match
-
-
-def match_bev_rules(
-    pred_xy_m: np.ndarray,
-    pred_scores: np.ndarray,
-    truth_xy_m: np.ndarray,
-    seen: np.ndarray,
-    origin_xy_m: np.ndarray,
-    iou_thresholds: tuple[float, ...] = (),
-    depth_gate_per_m2: float = 0.0,
-    footprint_m: float = DEFAULT_FOOTPRINT_M,
-    gate_m: float = 1.5,
-    gate_rel: float = 0.08,
-) -> BevMatches:
-    """``match_bev`` (seen truth, unseen ignored), ``match_bev_iou`` at each of
-    ``iou_thresholds`` (the same) and ``match_bev`` against all the truth, from one set of
-    pairwise distances and footprint overlaps: the same matches as the three calls.
-
-    Args:
-        pred_xy_m: (n, 2) predicted foot points, m.
-        pred_scores: (n,) their scores.
-        truth_xy_m: (p, 2) true foot points, m.
-        seen: (p,) bool, the truth points that count (the rest are ignore regions).
-        origin_xy_m: (2,) the observer, m.
-        iou_thresholds: footprint IoU thresholds of ``match_bev_iou``.
-        depth_gate_per_m2: ``match_bev``'s depth gate.
-        footprint_m: footprint side, m.
-        gate_m, gate_rel: ``match_bev``'s gate.
-
-    Raises:
-        MetricsError: bad shapes or values.
-    """
-    pred, truth = _points("pred_xy_m", pred_xy_m), _points("truth_xy_m", truth_xy_m)
-    origin = _origin(origin_xy_m)
-    scores = _scores("pred_scores", pred_scores, pred.shape[0])
-    seen_b = np.asarray(seen, dtype=bool).reshape(-1)
-    if seen_b.shape[0] != truth.shape[0]:
-        raise MetricsError(f"seen: expected {truth.shape[0]} flags, got {seen_b.shape[0]}")
-    for t in iou_thresholds:
-        if not 0.0 < t <= 1.0:
-            raise MetricsError(f"iou_threshold: must be in (0, 1], got {t}")
-    order = _score_order(scores)
-    gt_cols, ign_cols = np.flatnonzero(seen_b), np.flatnonzero(~seen_b)
-    cost = _bev_cost(pred, truth, origin, gate_m, gate_rel, depth_gate_per_m2)
-    primary = _bev_match(pred, order, truth, cost, gt_cols, ign_cols, footprint_m)
-    every = _bev_match(pred, order, truth, cost, np.arange(truth.shape[0]), None, footprint_m)
-    by_iou: dict[float, Match] = {}
-    if iou_thresholds:
-        fp_pred = footprint_boxes(pred, footprint_m)
-        fp_truth = footprint_boxes(truth, footprint_m)
-        iou = box_iou_matrix(fp_pred, fp_truth[gt_cols])
-        crowd = crowd_overlap(fp_pred, fp_truth[ign_cols]) if ign_cols.size else None
-        for t in iou_thresholds:
-            by_iou[t] = _iou_match(iou, crowd, order, t)
-    return BevMatches(primary, by_iou, every)
-
-
-def _iou_match(
-    iou: np.ndarray, crowd: np.ndarray | None, order: np.ndarray, threshold: float
-) -> Match:
-    """``match_boxes`` on a prepared IoU matrix and crowd overlap (None: no ignore region)."""
-    n = iou.shape[0]
-    if iou.shape[1]:
-        gt_index, iou_out = greedy_best(iou, order, threshold)
-    else:
-        gt_index, iou_out = np.full(n, -1, np.int64), np.zeros(n)
-    ignored = np.zeros(n, bool)
-    left = np.flatnonzero(gt_index < 0)
-    if left.size and crowd is not None:
-        ignored[left] = crowd[left].max(axis=1) >= threshold
-    return Match(tp=gt_index >= 0, gt_index=gt_index, iou=iou_out, ignored=ignored)
 
 
 def average_precision(scores: np.ndarray, tp: np.ndarray, n_gt: int) -> float | None:

@@ -1,5 +1,5 @@
-"""The vectorised matchers (mavsim.metrics) against literal references of the greedy rule:
-the same matches, indices and values, ties and contested ground truth included."""
+"""The vectorised matchers (mavsim.metrics, mavsim.metrics_bev) against literal references of
+the greedy rule: the same matches, indices and values, ties and contested truth included."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from mavsim.metrics import (
     greedy_nearest,
     match_bev,
     match_bev_iou,
-    match_bev_rules,
     match_boxes,
 )
+from mavsim.metrics_bev import BevTruth, match_bev_rules
 
 SEEDS = range(300)
 
@@ -108,7 +108,8 @@ def _check_rules(seed: int) -> None:
     pred, scores, truth, seen = _case(seed)
     origin = np.array([0.0, 0.5])
     k_depth = 0.01 if seed % 2 else 0.0
-    got = match_bev_rules(pred, scores, truth, seen, origin, (0.5, 0.7), k_depth)
+    prepared = BevTruth.prepare(truth, seen, origin, depth_gate_per_m2=k_depth)
+    got = match_bev_rules(pred, scores, prepared, (0.5, 0.7))
     gt, ign = truth[seen], truth[~seen]
     primary = match_bev(pred, scores, gt, origin, ignore_xy_m=ign, depth_gate_per_m2=k_depth)
     every = match_bev(pred, scores, truth, origin, depth_gate_per_m2=k_depth)

@@ -17,13 +17,8 @@ from agents.behaviour.base import agent_index
 from agents.fusion import WorldDetections, from_message, fuse
 from mavsim.env import EGO
 from mavsim.env.roi import in_roi
-from mavsim.metrics import (
-    BevMatches,
-    DetectionTally,
-    box_iou_matrix,
-    match_bev_rules,
-    match_boxes,
-)
+from mavsim.metrics import DetectionTally, box_iou_matrix, match_boxes
+from mavsim.metrics_bev import BevMatches, BevTruth, match_bev_rules
 from mavsim.scene.schema import Scene
 from mavsim.sensors.geometry import project_pedestrians
 from transport.units import dbm_to_mw
@@ -78,45 +73,25 @@ class Tallies:
     all_peds: DetectionTally = field(default_factory=DetectionTally)
     image: DetectionTally | None = None
     steps: int = 0
-    depth_gate_per_m2: float = DEPTH_GATE_PX / (277.0 * 1.4)
-
-    def match(
-        self, xy: np.ndarray, scores: np.ndarray, truth: dict[str, np.ndarray], ego_xy: Any
-    ) -> BevMatches:
-        """Ground-plane detections matched by every BEV rule of these tallies (the same for
-        every ``Tallies`` of an episode: one match serves several sources' tallies)."""
-        return match_bev_rules(
-            xy,
-            scores,
-            truth["feet_xy_m"],
-            truth["visible_any"],
-            ego_xy,
-            iou_thresholds=tuple(self.bev_iou),
-            depth_gate_per_m2=self.depth_gate_per_m2,
-        )
 
     def add(
         self,
-        xy: np.ndarray,
+        matches: BevMatches,
+        truth: BevTruth,
         scores: np.ndarray,
-        truth: dict[str, np.ndarray],
-        ego_xy: tuple[float, float],
-        boxes: np.ndarray | None = None,
-        matches: BevMatches | None = None,
+        image: tuple[np.ndarray, dict[str, Any]] | None = None,
     ) -> dict[str, float]:
-        """Add one step's ground-plane detections (and, for the ego alone, its image
-        ``boxes``); returns the step's primary precision / recall / F1. ``matches``: what
-        ``match`` returns for these detections, if already computed."""
-        if matches is None:
-            matches = self.match(xy, scores, truth, ego_xy)
-        n_gt, n_all = int(np.count_nonzero(truth["visible_any"])), len(truth["feet_xy_m"])
+        """Add one step's ground-plane detections, matched against the step's ``truth`` by
+        ``match_bev_rules`` (and, for the ego alone, ``image``: its image boxes and the truth
+        dict); returns the step's primary precision / recall / F1."""
+        n_gt = truth.n_seen
         m = matches.primary
         self.bev.add(m, n_gt, scores)
         for t, tally in self.bev_iou.items():
             tally.add(matches.by_iou[t], n_gt, scores)
-        self.all_peds.add(matches.all, n_all, scores)
-        if boxes is not None:
-            self._add_image(boxes, scores, truth)
+        self.all_peds.add(matches.all, len(truth), scores)
+        if image is not None:
+            self._add_image(image[0], scores, image[1])
         self.steps += 1
         kept = m.kept()
         tp = int(np.count_nonzero(m.tp))
@@ -266,14 +241,32 @@ class EpisodeScore:
         self.per_step: list[dict[str, float]] = []
 
     def _tally(self) -> Tallies:
-        return Tallies(depth_gate_per_m2=self.depth_gate_per_m2)
+        return Tallies()
+
+    def _bev_truth(self, step: PlayedStep) -> BevTruth:
+        """The step's cooperative truth, prepared once for every source's matches."""
+        truth, pose = step.truth, step.ego_pose
+        return BevTruth.prepare(
+            truth["feet_xy_m"],
+            truth["visible_any"],
+            (pose.x_m, pose.y_m),
+            depth_gate_per_m2=self.depth_gate_per_m2,
+        )
+
+    @staticmethod
+    def _match(xy: np.ndarray, scores: np.ndarray, bt: BevTruth) -> BevMatches:
+        return match_bev_rules(xy, scores, bt, BEV_IOU_THRESHOLDS)
+
+    def _add(self, tallies: Tallies, xy: np.ndarray, scores: np.ndarray, bt: BevTruth) -> None:
+        tallies.add(self._match(xy, scores, bt), bt, scores)
 
     # ---- one step ------------------------------------------------------------------------
     def score(self, step: PlayedStep) -> StepScore:
         """Score one played step; returns its row (also kept in ``per_step``)."""
-        row, fused_boxes = self._detections(step)
+        bt = self._bev_truth(step)
+        row, fused_boxes = self._detections(step, bt)
         self._selection(step)
-        self._helpers_alone(step)
+        self._helpers_alone(step, bt)
         delivery = self._radio(step)
         link_ok = self._data_links(step)
         row.update(self._visual_range(step))
@@ -283,7 +276,7 @@ class EpisodeScore:
         self.per_step.append(row)
         return StepScore(row, fused_boxes, link_ok)
 
-    def _detections(self, step: PlayedStep) -> tuple[dict[str, float], np.ndarray]:
+    def _detections(self, step: PlayedStep, bt: BevTruth) -> tuple[dict[str, float], np.ndarray]:
         """The ego alone, the fused set, and the ego with each helper whose data arrived (the
         ego alone also on exactly those steps, so Table 1's pairs share their steps)."""
         ego_step, truth, pose = step.thought.ego, step.truth, step.ego_pose
@@ -293,22 +286,18 @@ class EpisodeScore:
         self.truth_n["cooperative"] += int(np.count_nonzero(truth["visible_any"]))
         self.truth_n["ego"] += int(np.count_nonzero(truth["visible_ego"]))
         own_boxes = own.box_xyxy_px if own.box_xyxy_px is not None else np.zeros((len(own), 4))
-        own_m = self.ego_t.match(own.foot_xy_m, own.score, truth, ego_xy)
-        ego_row = self.ego_t.add(
-            own.foot_xy_m, own.score, truth, ego_xy, boxes=own_boxes, matches=own_m
-        )
+        own_m = self._match(own.foot_xy_m, own.score, bt)
+        ego_row = self.ego_t.add(own_m, bt, own.score, image=(own_boxes, truth))
         row = {f"ego_only/{m}": v for m, v in ego_row.items()}
         fused = ego_step.fused
         fused_boxes = self.in_ego_image(fused, pose)
-        coop = self.coop_t.add(fused.foot_xy_m, fused.score, truth, ego_xy)
+        coop = self.coop_t.add(self._match(fused.foot_xy_m, fused.score, bt), bt, fused.score)
         row.update({f"cooperative/{m}": v for m, v in coop.items()})
         # the ego with each helper whose detections arrived (the paper's EGO+Hk rows)
         for h, wd in ego_step.received.items():
             pair = fuse([own, wd], self.scene.episode.fusion, ego_xy_m=np.array(ego_xy))
-            self.pair_t.setdefault(h, self._tally()).add(pair.foot_xy_m, pair.score, truth, ego_xy)
-            self.pair_ego_t.setdefault(h, self._tally()).add(
-                own.foot_xy_m, own.score, truth, ego_xy, matches=own_m
-            )
+            self._add(self.pair_t.setdefault(h, self._tally()), pair.foot_xy_m, pair.score, bt)
+            self.pair_ego_t.setdefault(h, self._tally()).add(own_m, bt, own.score)
         return row, fused_boxes
 
     def _selection(self, step: PlayedStep) -> None:
@@ -335,16 +324,13 @@ class EpisodeScore:
             }
         )
 
-    def _helpers_alone(self, step: PlayedStep) -> None:
+    def _helpers_alone(self, step: PlayedStep, bt: BevTruth) -> None:
         """Each helper alone: what it sent this step, seen from the ego (shared frames: what
         the ego detected on the frame it received from that helper)."""
         ego_step, log, truth, pose = step.thought.ego, step.log, step.truth, step.ego_pose
-        ego_xy = (pose.x_m, pose.y_m)
         if self.scene.episode.share == "frames":
             for h, wd in ego_step.received.items():
-                self.helper_t.setdefault(h, self._tally()).add(
-                    wd.foot_xy_m, wd.score, truth, ego_xy
-                )
+                self._add(self.helper_t.setdefault(h, self._tally()), wd.foot_xy_m, wd.score, bt)
             for a, sends in log.sent.items():
                 if any(kind == "FrameChunk" for kind, _p, _w, _n in sends):
                     self.helpers_ever.add(a)
@@ -365,7 +351,7 @@ class EpisodeScore:
                 hb = hb[np.isfinite(hb).all(axis=1)]
                 self.iou_s.setdefault(h, IouS()).add(ego_view, dict(views[h], det_boxes=hb))
             wd = wd.take(np.flatnonzero(in_roi(wd.foot_xy_m, pose, self.scene.episode.roi_ahead_m)))
-            self.helper_t.setdefault(h, self._tally()).add(wd.foot_xy_m, wd.score, truth, ego_xy)
+            self._add(self.helper_t.setdefault(h, self._tally()), wd.foot_xy_m, wd.score, bt)
 
     def _radio(self, step: PlayedStep) -> dict[str, float]:
         """Energy of the helpers' data (P times the subframes its packets used), message fates,

@@ -9,6 +9,7 @@ paths and timelines are documented in docs/RECORDING.md.
 from __future__ import annotations
 
 import math
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -184,6 +185,7 @@ class Recorder:
         self._steps_buffered = 0
         self.buffer_steps = 1 if spawn else max(1, int(buffer_steps or BUFFER_STEPS))
         self._stream: rr.RecordingStream | None = None
+        self._jpeg_pool: ThreadPoolExecutor | None = None
         if not self.enabled:
             return
         stream = rr.RecordingStream(
@@ -408,17 +410,13 @@ class Recorder:
             translation=np.array([pose.x_m, pose.y_m, pose.z_m], dtype=np.float32),
             mat3x3=rotation_camera_to_world(pose.yaw_rad, pose.pitch_rad).astype(np.float32),
         )
-        bgr = cv2.cvtColor(np.ascontiguousarray(cam.image), cv2.COLOR_RGB2BGR)
-        ok, jpeg = cv2.imencode(".jpg", bgr, self._jpeg_params)
-        if not ok:
-            raise RuntimeError(f"JPEG encoding failed for {cam.agent}'s frame")
         self._row(
             image_entity(cam.agent),
             rr.EncodedImage,
             step,
             t_s,
             None,
-            blob=jpeg.tobytes(),
+            blob=self._encode_jpeg(cam.agent, cam.image),
             media_type=JPEG_MEDIA_TYPE,
         )
         det = _boxes(cam.detections_xyxy_px)
@@ -443,6 +441,13 @@ class Recorder:
             half_sizes=_half_sizes(truth),
             labels=[f"#{int(i)}" for i in np.asarray(cam.truth_ids).reshape(-1).tolist()],
         )
+
+    def _encode_jpeg(self, agent: str, image: np.ndarray) -> Future[bytes]:
+        """The frame's JPEG bytes, encoded on a worker thread (OpenCV releases the GIL, so it
+        overlaps the episode's own work); ``flush`` waits for them in order."""
+        if self._jpeg_pool is None:
+            self._jpeg_pool = ThreadPoolExecutor(1, thread_name_prefix="mavsim-jpeg")
+        return self._jpeg_pool.submit(_jpeg_bytes, agent, image, self._jpeg_params)
 
     def _log_links(self, step: int, t_s: float, rec: StepRecord) -> None:
         """A line ego -> helper per selected helper, red..green by delivery ratio."""
@@ -550,6 +555,9 @@ class Recorder:
         self._stream = None
         stream.flush()
         stream.disconnect()
+        if self._jpeg_pool is not None:
+            self._jpeg_pool.shutdown()
+            self._jpeg_pool = None
 
     def __enter__(self) -> Recorder:
         return self
@@ -573,6 +581,15 @@ def _as_xyz(polyline_m: np.ndarray) -> np.ndarray:
     out = np.zeros((p.shape[0], 3), dtype=np.float32)
     out[:, :2] = p
     return out
+
+
+def _jpeg_bytes(agent: str, image: np.ndarray, params: list[int]) -> bytes:
+    """An RGB frame as JPEG bytes."""
+    bgr = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)
+    ok, jpeg = cv2.imencode(".jpg", bgr, params)
+    if not ok:
+        raise RuntimeError(f"JPEG encoding failed for {agent}'s frame")
+    return jpeg.tobytes()
 
 
 def _boxes(xyxy_px: np.ndarray) -> np.ndarray:
@@ -683,7 +700,10 @@ class _Rows:
 
 
 def _stack(values: list[Any]) -> Any:
-    """One value per row -> one column (numpy stacked; strings and bytes as lists)."""
+    """One value per row -> one column (numpy stacked; strings and bytes as lists; a pending
+    JPEG is waited for)."""
+    if isinstance(values[0], Future):
+        return [v.result() for v in values]
     if isinstance(values[0], np.ndarray):
         return np.stack(values)
     if isinstance(values[0], float | int):

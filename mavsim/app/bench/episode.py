@@ -40,7 +40,8 @@ def run_episode_benchmark(
 ) -> dict[str, Any]:
     """Time the scene's episode for ``steps`` steps, without and with a recording (best of
     ``repeats`` each, alternating), after a warm-up episode that loads the detector and the
-    compiled kernels. ``overrides``: scene overrides (``KEY.PATH: value``), e.g. another
+    compiled kernels and starts Rerun (its first log in a process sets it up, about 0.6 s,
+    once). ``overrides``: scene overrides (``KEY.PATH: value``), e.g. another
     ``episode.agents.detector``."""
     import torch
 
@@ -54,13 +55,13 @@ def run_episode_benchmark(
     scene = load_scene(scene_name, {**(overrides or {}), "episode.steps": steps})
     detector = load_class(scene.episode.agents.detector, "detector")()
     warm = load_scene(scene_name, {**(overrides or {}), "episode.steps": 5})
-    t0 = time.perf_counter()
-    run_scene(warm, record_path=None, detector=detector)
-    warmup_s = time.perf_counter() - t0
     agents = scene.cp.volunteers + 1
     plain: list[Any] = []
     recorded: list[tuple[Any, int]] = []
     with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_scene(warm, record_path=Path(tmp) / "warmup.rrd", detector=detector)
+        warmup_s = time.perf_counter() - t0
         for r in range(repeats):
             plain.append(run_scene(scene, record_path=None, detector=detector))
             path = Path(tmp) / f"bench{r}.rrd"
