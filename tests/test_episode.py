@@ -38,12 +38,14 @@ class Trace:
     received: list[set[str]] = field(default_factory=list)
     fused_sources: list[set[int]] = field(default_factory=list)
     decisions: list[int] = field(default_factory=list)
+    cp_shares: list[float] = field(default_factory=list)
 
     def __call__(self, k: int, env: Any, actions: dict[str, Any], ego_step: Any) -> None:
         log = env.last_log
         self.shared.append(set(log.shared))
         # grants as they stood when the helpers acted (step k, before this step's deliveries)
         self.sends.append(log.sent)
+        self.cp_shares.append(log.cp_share)
         self.received.append(set(ego_step.received))
         self.fused_sources.append({int(s) for s in ego_step.fused.source})
         if int(actions["ego"]["decide"]) == 1:
@@ -126,6 +128,20 @@ def test_selected_helpers_transmit_with_their_grant(proposed):
                     assert (power_dbm, rbs) == held[agent], f"step {k} {agent}"
                     checked += 1
     assert checked > 10
+
+
+def test_the_cp_bursts_of_a_step_load_the_channel_of_the_next(proposed):
+    """Every step's packets see the CP agents' own share of the channel of the step before
+    (blocks x packets over 50 RBs x 100 subframes), none at step 0."""
+    from mavsim.env.radio import cp_channel_share
+    from transport.cv2x.link import RESERVED_SHARE_STEP
+
+    _result, trace = proposed
+    assert trace.cp_shares[0] == 0.0
+    for k in range(1, len(trace.cp_shares)):
+        want = cp_channel_share(trace.sends[k - 1], 50, 100)
+        assert trace.cp_shares[k] == pytest.approx(want, abs=RESERVED_SHARE_STEP / 2 + 1e-12)
+    assert max(trace.cp_shares) > 0.01  # the granted helpers' detections and the control
 
 
 def test_grants_respect_the_budget(proposed):

@@ -59,6 +59,9 @@ class StepLog:
     refused: dict[str, str] = field(default_factory=dict)
     """helper -> why its share action was not carried out (no grant)."""
     grants_clipped: bool = False
+    cp_share: float = 0.0
+    """The CP agents' share of the channel (RBs x subframes) in the previous step, the
+    scheduled load the link model's collision term used for this step's packets."""
 
 
 class Outbox:

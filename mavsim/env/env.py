@@ -23,7 +23,7 @@ from mavsim.env.actions import Outbox, StepLog, sanitize_grants, thumbnail_jpeg
 from mavsim.env.faults import link_faults, radio_delay
 from mavsim.env.names import EGO, helper_names
 from mavsim.env.observe import observations
-from mavsim.env.radio import Radio, link_params
+from mavsim.env.radio import Radio, cp_channel_share, link_params
 from mavsim.env.state import GrantState, RadioState
 from mavsim.env.truth import roi_truth, team_reward
 from mavsim.env.view import bird_eye_view, vehicle_roles
@@ -123,6 +123,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         self._renderer = Renderer(self.world, rng_for(self._seed, "render"))
         self._vehicle = {a: self.world.agent_vehicle(a) for a in self.possible_agents}
         self._pathloss = self._link_model()
+        self._cp_share = 0.0  # the CP agents' share of the channel in the last step
         # one model for every link, its tables built here (not lazily on a bus thread, where
         # eleven links would race to build them while a step waits)
         self._pathloss.evaluate(np.array([100.0]), n_transmitters=self._m_tx())
@@ -173,9 +174,14 @@ class CooperativePerceptionEnv(ParallelEnv):
             raise RuntimeError("step() before reset() or after the episode ended: call reset()")
         k = self.step_count
         log = StepLog(k)
+        log.cp_share = self._pathloss.set_reserved_share(self._cp_share)
         self._act(k, actions, log)
         self._radio.settle()
         inbox, log.fates = self._radio.collect()
+        # what the CP agents sent now is busy on the channel the next step's packets see
+        self._cp_share = cp_channel_share(
+            log.sent, self._pathloss.params.total_rbs, self._subframes_per_step()
+        )
         reward = team_reward(self.roi_truth(), actions.get(EGO), self._poses[EGO])
         self.last_log = log
         self.step_count = k + 1
@@ -295,6 +301,9 @@ class CooperativePerceptionEnv(ParallelEnv):
             n_transmitters=self._m_tx(),
             faults=link_faults(self.scene),
         )
+
+    def _subframes_per_step(self) -> int:
+        return max(1, round(self.scene.cp.dt_s * 1000.0))
 
     def _m_tx(self) -> int:
         return max(1, self.scene.cp.select + 1)

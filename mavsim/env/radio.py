@@ -1,5 +1,9 @@
 """The env's radio: one ``LossyLink`` per agent on one bus, lockstep delivery, a message log.
 
+The CP agents' own load (``cp_channel_share``: their packets' blocks x subframes of one step
+over the channel's) enters the link model's collision term for the next step's packets, the
+way SPS senses the last 100 ms (docs/TRANSPORT.md).
+
 Every agent's link publishes on ``mavsim/<run>/<agent>/<topic>`` and hears every other agent
 (the sidelink is a broadcast medium); each receiver decides each packet's fate from the
 sender's position and grant carried in the packet (``transport.lossy``), so the same seed loses
@@ -12,7 +16,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,6 +36,19 @@ def link_params(radio: Any, traffic: Any, lanes: int) -> Cv2xParams:
         density_per_m=float(traffic.density_per_km_per_lane) * lanes / 1000.0,
         collision_at_link_power=True,
     )
+
+
+def cp_channel_share(
+    sent: Mapping[str, list[tuple[str, float, int, int]]], channel_rbs: int, subframes: int
+) -> float:
+    """The share of the channel the CP agents' own transmissions took in one step: every
+    packet occupies its grant's blocks in one subframe, so sum(blocks x packets) over
+    ``channel_rbs`` x ``subframes`` (the step's RBs x subframes). ``sent`` is a
+    ``StepLog.sent`` (agent -> [(kind, power_dbm, blocks, packets)]); no agent sent: 0."""
+    if channel_rbs < 1 or subframes < 1:
+        raise ValueError("channel_rbs and subframes must be >= 1")
+    used = sum(int(rbs) * int(n) for sends in sent.values() for _, _, rbs, n in sends)
+    return used / float(channel_rbs * subframes)
 
 
 PositionAt = Callable[[str, int], tuple[float, float]]

@@ -3,11 +3,17 @@
 Follows the equations of the paper (numbers in brackets) as the public MATLAB code
 msepulcre/C-V2X computes them: vehicles equally spaced at 1 / density, every vehicle sends
 ``packet_rate_hz`` packets/s on one of ``N = S * 1000 / lambda`` resources per period.
+
+Scheduled load (``Cv2xParams.reserved_share`` u, e.g. the CP agents' own bursts): those
+resources are busy every period and sensed by every vehicle, so the beacons' SPS runs on the
+rest, N (1 - u) resources (its 20 % candidate set included), and the CBR is
+u + (1 - u) x the beacons' busy share of their pool. More scheduled load, fewer resources for
+the same beacons: more collisions.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -80,13 +86,49 @@ def _step_collision(
     return 1.0 - np.prod(1.0 - p_sim * p_int, axis=1)  # eq. 14, 15
 
 
-def gonzalez_martin_collision(distance_m: NDArray[np.float64], p: Cv2xParams) -> CollisionCurve:
-    """delta_COL for each Tx-Rx distance, with the CBR the model predicts (eq. 34)."""
+def _interferer_offsets(p: Cv2xParams) -> NDArray[np.float64]:
+    beta = p.density_per_m
+    k_max = round(_MAX_INTERFERER_M * beta)
+    offsets = np.arange(-k_max, k_max + 1, dtype=np.float64) / beta
+    return offsets[np.abs(offsets) > 1e-6]
+
+
+def interference_share(distance_m: NDArray[np.float64], p: Cv2xParams) -> NDArray[np.float64]:
+    """p_int (eq. 18) of every (link distance, interferer): the probability that one
+    co-channel interferer destroys a packet the link's noise alone would not. It does not
+    depend on the resource pool (``reserved_share``)."""
+    d = np.asarray(distance_m, dtype=np.float64)
+    noise = noise_power_dbm(p.bandwidth_hz * p.packet_rbs / p.total_rbs, p.noise_figure_db)
+    offsets = _interferer_offsets(p)
+    link_dbm = p.tx_power_dbm if p.link_power_dbm is None else p.link_power_dbm
+    mean_rx = link_dbm - _pathloss(d, p)  # the link's own signal; interferers at tx_power_dbm
+    mean_int = p.tx_power_dbm - _pathloss(offsets, p)
+    kw = {"sensing_threshold_dbm": p.sensing_threshold_dbm, "sigma_db": p.shadowing_sigma_db}
+    d_pro = propagation_error(mean_rx, noise, coding=p.bler_coding, **kw)
+    p_sinr = interference_bler(
+        mean_rx[:, None], mean_int[None, :], noise, coding=p.bler_coding, **kw
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p_int = np.where(
+            d_pro[:, None] < 1.0, (p_sinr - d_pro[:, None]) / (1.0 - d_pro[:, None]), 0.0
+        )
+    return np.clip(p_int, 0.0, 1.0)  # eq. 18
+
+
+def gonzalez_martin_collision(
+    distance_m: NDArray[np.float64],
+    p: Cv2xParams,
+    p_int: NDArray[np.float64] | None = None,
+) -> CollisionCurve:
+    """delta_COL for each Tx-Rx distance, with the CBR the model predicts (eq. 34), on the
+    beacons' pool N (1 - reserved_share). ``p_int``: ``interference_share(distance_m, p)``
+    if already computed (the expensive part)."""
     d = np.asarray(distance_m, dtype=np.float64)
     beta = p.density_per_m
-    n = p.subchannels * 1000.0 / p.packet_rate_hz  # eq. 28
+    n_all = p.subchannels * 1000.0 / p.packet_rate_hz  # eq. 28
+    u = p.reserved_share
+    n = n_all * (1.0 - u)  # the beacons' pool: scheduled bursts take the rest
     nc = 0.2 * n
-    noise = noise_power_dbm(p.bandwidth_hz * p.packet_rbs / p.total_rbs, p.noise_figure_db)
 
     d_aux = np.arange(-_INTERFERENCE_SPAN_M, _INTERFERENCE_SPAN_M + 1, dtype=np.float64)
     pl_aux = _pathloss(d_aux, p)
@@ -101,25 +143,12 @@ def gonzalez_martin_collision(distance_m: NDArray[np.float64], p: Cv2xParams) ->
         return ca * (nc / na) ** 2  # eq. 26
 
     ne2 = _excluded(spsr, n)
-    cbr = ne2 / n  # eq. 34
+    cbr = u + (1.0 - u) * ne2 / n  # eq. 34, with the scheduled share busy as well
     alpha = reselection_weight(cbr)
 
-    k_max = round(_MAX_INTERFERER_M * beta)
-    offsets = np.arange(-k_max, k_max + 1, dtype=np.float64) / beta
-    offsets = offsets[np.abs(offsets) > 1e-6]
-    link_dbm = p.tx_power_dbm if p.link_power_dbm is None else p.link_power_dbm
-    mean_rx = link_dbm - _pathloss(d, p)  # the link's own signal; interferers at tx_power_dbm
-    mean_int = p.tx_power_dbm - _pathloss(offsets, p)
-    kw = {"sensing_threshold_dbm": p.sensing_threshold_dbm, "sigma_db": p.shadowing_sigma_db}
-    d_pro = propagation_error(mean_rx, noise, coding=p.bler_coding, **kw)
-    p_sinr = interference_bler(
-        mean_rx[:, None], mean_int[None, :], noise, coding=p.bler_coding, **kw
-    )
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p_int = np.where(
-            d_pro[:, None] < 1.0, (p_sinr - d_pro[:, None]) / (1.0 - d_pro[:, None]), 0.0
-        )
-    p_int = np.clip(p_int, 0.0, 1.0)  # eq. 18
+    offsets = _interferer_offsets(p)
+    if p_int is None:
+        p_int = interference_share(d, p)
 
     step2 = _step_collision(
         d, p, common_candidates(ne2, n - ne2), nc, p.sensing_threshold_dbm, offsets, p_int
@@ -136,10 +165,18 @@ def gonzalez_martin_collision(distance_m: NDArray[np.float64], p: Cv2xParams) ->
     return CollisionCurve(d, step2, step3, alpha, cbr)
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=2048)
 def collision_table(
     p: Cv2xParams, max_distance_m: float = 1500.0, step_m: float = 25.0
 ) -> CollisionCurve:
-    """``gonzalez_martin_collision`` on a distance grid, cached per parameter set."""
+    """``gonzalez_martin_collision`` on a distance grid, cached per parameter set (the
+    interference part once per parameter set without ``reserved_share``)."""
     grid = np.arange(0.0, max_distance_m + step_m / 2, step_m)
-    return gonzalez_martin_collision(grid, p)
+    p_int = _interference_table(replace(p, reserved_share=0.0), max_distance_m, step_m)
+    return gonzalez_martin_collision(grid, p, p_int)
+
+
+@lru_cache(maxsize=64)
+def _interference_table(p: Cv2xParams, max_distance_m: float, step_m: float) -> NDArray:
+    grid = np.arange(0.0, max_distance_m + step_m / 2, step_m)
+    return interference_share(grid, p)

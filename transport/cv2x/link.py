@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from transport.cv2x.bler import propagation_error
 from transport.cv2x.collision import collision_table
 from transport.cv2x.paper import available_rbs, paper_collision_error
-from transport.cv2x.params import Cv2xParams
+from transport.cv2x.params import MAX_RESERVED_SHARE, Cv2xParams
 from transport.cv2x.pathloss import generic_pathloss_db, winner_b1_pathloss_db
 from transport.cv2x.sensing import half_duplex_error, sensing_error
 from transport.units import noise_power_dbm
@@ -28,6 +28,8 @@ _PRO_TABLE_MAX_DBM = 40.0
 _PRO_TABLE_STEP_DB = 0.05
 COLLISION_POWER_STEP_DB = 1.0
 """The collision term is tabulated per transmit power rounded to this step."""
+RESERVED_SHARE_STEP = 0.005
+"""The scheduled (CP) share of the channel is rounded to this step (one table per value)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,6 +85,19 @@ class LinkModel:
 
     def __init__(self, params: Cv2xParams | None = None) -> None:
         self.params = params or Cv2xParams()
+        self.reserved_share = self.params.reserved_share
+
+    def set_reserved_share(self, share: float) -> float:
+        """Set the share of the channel (RBs x subframes) scheduled traffic takes from the
+        beacons, e.g. the CP agents' bursts of the last CP step; it enters the collision term
+        of every link evaluated from now on (``Cv2xParams.reserved_share``). Rounded to
+        ``RESERVED_SHARE_STEP`` and clipped to [0, MAX_RESERVED_SHARE]; returns the value
+        used. Set it between steps, never while packets are being evaluated."""
+        if not np.isfinite(share) or share < 0.0:
+            raise ValueError(f"reserved share must be finite and >= 0, not {share!r}")
+        u = min(round(share / RESERVED_SHARE_STEP) * RESERVED_SHARE_STEP, MAX_RESERVED_SHARE)
+        self.reserved_share = float(round(u, 6))
+        return self.reserved_share
 
     @cached_property
     def _pro_grid(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -106,13 +121,18 @@ class LinkModel:
     ) -> NDArray[np.float64]:
         """delta_COL of the configured collision model.
 
-        Gonzalez-Martin's term is evaluated at the parameters' vehicle density and at each
+        Gonzalez-Martin's term is evaluated at the parameters' vehicle density, at each
         link's transmit power (rounded to ``COLLISION_POWER_STEP_DB``; the interferers send at
-        the network's ``tx_power_dbm``), one cached table per power."""
+        the network's ``tx_power_dbm``) and at the current ``reserved_share`` (the scheduled
+        CP load), one cached table per (power, share). The paper's term takes CBR + share."""
         p = self.params
+        u = self.reserved_share
         if p.collision_model == "paper":
-            w_t = available_rbs(p.selection_window_subframes, p.subchannels, cbr)
+            busy = np.minimum(np.asarray(cbr, dtype=np.float64) + u, 0.99)
+            w_t = available_rbs(p.selection_window_subframes, p.subchannels, busy)
             return np.broadcast_to(paper_collision_error(w_t, n_transmitters), distance_m.shape)
+        if u != p.reserved_share:
+            p = replace(p, reserved_share=u)
         if tx_power_dbm is None or not p.collision_at_link_power:
             curve = collision_table(p)
             return np.interp(distance_m, curve.distance_m, curve.collision)

@@ -9,6 +9,8 @@ PathLossModel = Literal["winner_b1", "generic"]
 Combination = Literal["independent", "paper"]
 CollisionModel = Literal["paper", "gonzalez_martin"]
 ErfMethod = Literal["exact", "taylor"]
+MAX_RESERVED_SHARE = 0.9
+"""The most of the channel scheduled traffic may take from the beacons (the rest is their pool)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,6 +45,11 @@ class Cv2xParams:
             ``tx_power_dbm``.
         collision_at_link_power: evaluate the collision term at each link's power (one cached
             table per 1 dB, about 1 s each to build) instead of at ``tx_power_dbm``.
+        reserved_share: share of the channel's resources (RBs x subframes) taken by scheduled
+            transmissions outside the background beacons, e.g. the CP agents' own bursts: the
+            beacons' SPS runs on the rest (N (1 - share) resources) and the share counts in the
+            CBR (``collision.gonzalez_martin_collision``); the paper's collision model takes
+            ``CBR + share``. At most ``MAX_RESERVED_SHARE``.
     """
 
     carrier_hz: float = 5.91e9
@@ -71,6 +78,7 @@ class Cv2xParams:
     channel_gain: float = 180e3
     link_power_dbm: float | None = None
     collision_at_link_power: bool = False
+    reserved_share: float = 0.0
 
     def __post_init__(self) -> None:
         if self.pathloss_model not in ("winner_b1", "generic"):
@@ -89,6 +97,8 @@ class Cv2xParams:
             raise ValueError(f"bler_coding must be 1 or 2, not {self.bler_coding}")
         if not 0.0 <= self.channel_busy_ratio < 1.0:
             raise ValueError("channel_busy_ratio must be in [0, 1)")
+        if not 0.0 <= self.reserved_share <= MAX_RESERVED_SHARE:
+            raise ValueError(f"reserved_share must be in [0, {MAX_RESERVED_SHARE}]")
         if self.shadowing_sigma_db <= 0 or self.packet_rate_hz <= 0 or self.subchannels < 1:
             raise ValueError("shadowing_sigma_db, packet_rate_hz and subchannels must be positive")
         if not 1 <= self.packet_rbs <= self.total_rbs or self.taylor_terms < 1:
