@@ -153,6 +153,42 @@ def test_numpy_crops_match_grid_sample(frames) -> None:
     assert (levels > 0.5).mean() < 1e-3
 
 
+def test_compiled_glue_matches_numpy_bit_for_bit(frames) -> None:
+    """The compiled kernels (``agents/perception/kernels.py``) give the numpy reference's values
+    exactly: network input, window crops (windows in and beyond the image) and NMS."""
+    from agents.perception.detector import nms_xyxy
+
+    imgs, _ = _batch(frames)
+    assert np.array_equal(glue.to_input(imgs), glue.to_input_numpy(imgs))
+    odd = np.ascontiguousarray(imgs[:, :37, :51])  # padded to multiples of 8
+    assert np.array_equal(glue.to_input(odd), glue.to_input_numpy(odd))
+    rng = np.random.default_rng(1)
+    n = 300
+    image = rng.integers(0, len(imgs), n)
+    h, w = imgs.shape[1:3]
+    win = np.stack(
+        [
+            rng.uniform(-10, w + 10, n),
+            rng.uniform(-10, h + 10, n),
+            rng.uniform(1, 40, n),
+            rng.uniform(2, 80, n),
+        ],
+        1,
+    ).astype(np.float32)
+    assert np.array_equal(
+        glue.crop_windows(imgs, image, win), glue.crop_windows_numpy(imgs, image, win)
+    )
+    assert glue.crop_windows(imgs, image[:0], win[:0]).shape == (0, 3, *glue.CROP_SHAPE)
+    for trial in range(20):
+        k = int(rng.integers(0, 60))
+        xy = rng.uniform(0, 300, (k, 2))
+        wh = rng.uniform(2, 40, (k, 2))
+        boxes = np.concatenate([xy, xy + wh], 1).astype(np.float32)
+        scores = rng.choice(np.linspace(0.1, 1.0, 7), k).astype(np.float32)  # ties
+        for thr in (0.3, 0.5, 0.8):
+            assert glue.nms(boxes, scores, thr).tolist() == nms_xyxy(boxes, scores, thr).tolist()
+
+
 def test_numpy_decode_matches_torch(frames) -> None:
     from agents.perception import centernet
 

@@ -415,8 +415,10 @@ class TinyCenterNetDetector(Detector):
             kernel[unknown] = estimate_blur_px(batch[unknown])
         return kernel
 
-    def _final(self, boxes: list[np.ndarray], scores: list[np.ndarray]) -> list[Detections]:
-        """Refined boxes -> those at the threshold, through NMS again, per image."""
+    def _final(
+        self, boxes: list[np.ndarray], scores: list[np.ndarray], nms=nms_xyxy
+    ) -> list[Detections]:
+        """Refined boxes -> those at the threshold, through NMS again (``nms``), per image."""
         results = []
         for b, s in zip(boxes, scores, strict=True):
             # decoded down to the candidate cut: drop what is still under the threshold (a
@@ -424,7 +426,7 @@ class TinyCenterNetDetector(Detector):
             keep = s >= self.score_threshold
             b, s = b[keep], s[keep]
             # NMS again: refined boxes of one pedestrian now overlap, rescored in a new order
-            kept = nms_xyxy(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
+            kept = nms(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
             results.append(Detections(b[kept], s[kept], np.zeros(kept.size, np.int64)))
         return results
 

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from agents.perception.blur import blur_centre_shift_px
-from agents.perception.detector import Detections, nms_xyxy
+from agents.perception.detector import Detections
 from agents.perception.refine import (
     CROP_COLS,
     CROP_ROWS,
@@ -33,18 +33,42 @@ TOP_K = 128  # centernet.TOP_K
 
 # the R, G, B bytes of a ``pixels_u32`` value viewed as four uint8
 _RGB = slice(0, 3) if sys.byteorder == "little" else slice(3, 0, -1)
+CROP_SHAPE = (CROP_ROWS, CROP_COLS)  # samples of a window, rows x columns
 # crops + blur features -> (n, 5) refiner outputs
 RefinerRun = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def to_input(batch: np.ndarray) -> np.ndarray:
     """(B, H, W, 3) uint8 -> (B, 3, H', W') float32 in [0, 1], zero-padded to multiples of 8
-    (``centernet.to_tensor``'s values)."""
+    (``centernet.to_tensor``'s values; ``kernels.to_input_into``)."""
+    from agents.perception.kernels import to_input_into
+
+    b, h, w, _ = batch.shape
+    ph, pw = (-h) % 8, (-w) % 8
+    x = np.zeros((b, 3, h + ph, w + pw), np.float32)
+    to_input_into(np.ascontiguousarray(batch, np.uint8), x)
+    return x
+
+
+def to_input_numpy(batch: np.ndarray) -> np.ndarray:
+    """``to_input`` in numpy (the reference the compiled kernel is held to)."""
     b, h, w, _ = batch.shape
     ph, pw = (-h) % 8, (-w) % 8
     x = np.zeros((b, 3, h + ph, w + pw), np.float32)
     np.divide(batch.transpose(0, 3, 1, 2), np.float32(255.0), out=x[:, :, :h, :w], dtype=np.float32)
     return x
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
+    """``detector.nms_xyxy`` (the same kept indices, highest score first) by the compiled
+    ``kernels.nms_keep``: no (n, n) IoU matrix, the GIL released."""
+    from agents.perception.kernels import nms_keep
+
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    if order.size <= 1:
+        return order.astype(np.int64)
+    b = np.ascontiguousarray(boxes, np.float64).reshape(-1, 4)
+    return order[nms_keep(b, order.astype(np.int64), float(iou_threshold))]
 
 
 def decode_boxes(out: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
@@ -87,15 +111,49 @@ def decode(
             results.append(Detections.empty())
             continue
         bx, sc = bx[keep], sc[keep]
-        kept = nms_xyxy(bx, sc, nms_iou)
+        kept = nms(bx, sc, nms_iou)
         results.append(Detections(bx[kept], sc[kept], np.zeros(kept.size, np.int64)))
     return results
 
 
-def crop_windows(
+def crop_windows(images: np.ndarray, image_index: np.ndarray, win: np.ndarray) -> np.ndarray:
+    """Bilinear samples of windows from uint8 images (``crop_windows_numpy``'s values, by the
+    compiled ``kernels.crop_windows_into``).
+
+    Args:
+        images: (B, H, W, 3) uint8.
+        image_index: (n,) the image of each window.
+        win: (n, 4) windows, centre x, centre y, width, height in px (``refine.windows_px``).
+
+    Returns:
+        (n, 3, R, C) float32 crops rounded to 8-bit levels.
+    """
+    from agents.perception.kernels import crop_windows_into
+
+    n = int(win.shape[0])
+    out = np.empty((n, 3, CROP_ROWS, CROP_COLS), np.float32)
+    if n:
+        crop_windows_into(
+            np.ascontiguousarray(images, np.uint8),
+            np.ascontiguousarray(image_index, np.int64),
+            np.ascontiguousarray(win, np.float32),
+            _SAMPLE_ROWS,
+            _SAMPLE_COLS,
+            out,
+        )
+    return out
+
+
+# window sample offsets in window units (pixel k of a crop at (k + 0.5) / size - 0.5)
+_SAMPLE_ROWS = (np.arange(CROP_ROWS, dtype=np.float32) + 0.5) / CROP_ROWS - 0.5
+_SAMPLE_COLS = (np.arange(CROP_COLS, dtype=np.float32) + 0.5) / CROP_COLS - 0.5
+
+
+def crop_windows_numpy(
     images: np.ndarray, image_index: np.ndarray, win: np.ndarray, pixels: np.ndarray | None = None
 ) -> np.ndarray:
-    """Bilinear samples of windows from uint8 images, all at once.
+    """Bilinear samples of windows from uint8 images, all at once, in numpy (the reference
+    ``crop_windows`` is held to).
 
     Args:
         images: (B, H, W, 3) uint8.
@@ -160,7 +218,6 @@ def refine_pass(
     base: list[np.ndarray],
     blur_px: np.ndarray,
     blur_input: bool,
-    pixels: np.ndarray | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """One refiner pass over every box shorter than ``MAX_HEIGHT_PX`` of a batch
     (``refine.refine_batch``), the windows of all images in one array.
@@ -172,7 +229,6 @@ def refine_pass(
         base: per image the scores a refined box's new score is computed from.
         blur_px: (B,) each image's blur kernel length (px), used where ``blur_input``.
         blur_input: whether the refiner takes the blur (else windows as for a sharp frame).
-        pixels: ``pixels_u32(images)`` where already made.
 
     Returns:
         Per image the new boxes and scores (copies; taller boxes unchanged).
@@ -196,7 +252,7 @@ def refine_pass(
         )
         win = windows_px(allb[sel], kb)
         feats = blur_feature(win, kb) if blur_input else np.zeros(sel.size, np.float32)
-        o = run(crop_windows(images, img[sel], win, pixels), feats)
+        o = run(crop_windows(images, img[sel], win), feats)
         new = from_window(o[:, :4], win)
         if blur_input:
             new[:, [0, 2]] -= blur_centre_shift_px(kb)[:, None]
@@ -224,15 +280,11 @@ def refine_cascade(
     """``refine.refine_cascade`` on numpy images: ``passes`` of ``refine_pass``, each from the
     dense scores, with NMS at ``between_nms_iou`` in the dense scores' order between passes."""
     dense = [np.asarray(s, np.float32) for s in scores]
-    pixels = pixels_u32(images)
-    boxes, new = refine_pass(run, images, boxes, dense, dense, blur_px, blur_input, pixels)
+    boxes, new = refine_pass(run, images, boxes, dense, dense, blur_px, blur_input)
     for _ in range(passes - 1):
-        keep = [
-            nms_xyxy(b, s, between_nms_iou) if len(s) else np.zeros(0, np.int64)
-            for b, s in zip(boxes, dense, strict=True)
-        ]
+        keep = [nms(b, s, between_nms_iou) for b, s in zip(boxes, dense, strict=True)]
         boxes = [b[k] for b, k in zip(boxes, keep, strict=True)]
         dense = [s[k] for s, k in zip(dense, keep, strict=True)]
         new = [s[k] for s, k in zip(new, keep, strict=True)]
-        boxes, new = refine_pass(run, images, boxes, new, dense, blur_px, blur_input, pixels)
+        boxes, new = refine_pass(run, images, boxes, new, dense, blur_px, blur_input)
     return boxes, new
