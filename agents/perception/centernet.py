@@ -452,7 +452,7 @@ class TinyCenterNetDetector(Detector):
             self.refine_passes,
             candidate_iou,
         )
-        return self._final(boxes, scores)
+        return self._final(boxes, scores, glue.nms)
 
     def _detect_onnx(self, batch: np.ndarray, kernel: np.ndarray | None) -> list[Detections]:
         """A batch as one part per thread (``threads``, else torch's thread count), each part
