@@ -179,7 +179,7 @@ def test_compiled_glue_matches_numpy_bit_for_bit(frames) -> None:
         glue.crop_windows(imgs, image, win), glue.crop_windows_numpy(imgs, image, win)
     )
     assert glue.crop_windows(imgs, image[:0], win[:0]).shape == (0, 3, *glue.CROP_SHAPE)
-    for trial in range(20):
+    for _trial in range(20):
         k = int(rng.integers(0, 60))
         xy = rng.uniform(0, 300, (k, 2))
         wh = rng.uniform(2, 40, (k, 2))
@@ -213,3 +213,36 @@ def test_default_evaluation_seeds_are_60_held_out_and_never_tuned_on() -> None:
     used = set(range(0, 12)) | set(range(100, 160))  # earlier evaluation / validation seeds
     assert not used & set(seeds)
     assert max(seeds) < TRAIN_SEED_BASE
+
+
+def test_int8_graphs_are_quantised_cached_and_close(tmp_path, monkeypatch, frames) -> None:
+    """``precision="int8"``: both networks quantised (QDQ) at first load into the cache, and
+    the int8 detector finds the float32 one's pedestrians (a small calibration set here; the
+    shipped recipe's AP is in docs/DETECTOR.md)."""
+    from agents.perception import quantize
+
+    monkeypatch.setenv(onnx_backend.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(quantize, "CALIBRATION_SCENES", 2)
+    monkeypatch.setattr(quantize, "CALIBRATION_VIEWS", 3)
+    onnx_backend._net.cache_clear()
+    try:
+        d8 = TinyCenterNetDetector(precision="int8")
+        d32 = TinyCenterNetDetector(precision="fp32")
+        files = {p.name.split("-")[2]: p for p in (tmp_path / "onnx").iterdir()}
+        assert {"dense_int8", "refiner_int8"} <= set(files)
+        for part in ("dense_int8", "refiner_int8"):
+            ops = {n.op_type for n in onnx.load(files[part]).graph.node}
+            assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+        imgs, blur = _batch(frames)
+        a, b = d32.detect(imgs, blur_px=blur), d8.detect(imgs, blur_px=blur)
+        total = matched = 0
+        for da, db in zip(a, b, strict=True):
+            total += len(da)
+            if len(da) and len(db):
+                iou = box_iou(da.boxes_xyxy_px, db.boxes_xyxy_px)
+                matched += int((iou.max(axis=1) >= 0.7).sum())
+        assert total >= 5 and matched >= 0.8 * total, (matched, total)
+    finally:
+        onnx_backend._net.cache_clear()
+    with pytest.raises(ValueError, match="int8 needs backend onnx"):
+        TinyCenterNetDetector(precision="int8", backend="torch")

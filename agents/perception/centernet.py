@@ -256,7 +256,7 @@ def fuse_batchnorm(model: TinyCenterNet) -> TinyCenterNet:
     return fused
 
 
-PRECISIONS = ("auto", "fp32", "bf16")
+PRECISIONS = ("auto", "fp32", "bf16", "int8")
 # inference backends: "onnx" (ONNX Runtime, the default: agents/perception/onnx_backend.py, the
 # glue in numpy: glue.py) and "torch" (the training framework's eager modules)
 BACKENDS = ("onnx", "torch")
@@ -337,7 +337,13 @@ class TinyCenterNetDetector(Detector):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if backend == "onnx" and precision == "bf16":
-            raise ValueError("precision bf16 needs backend torch (the onnx backend is float32)")
+            raise ValueError(
+                "precision bf16 needs backend torch (the onnx backend runs fp32 or int8)"
+            )
+        if backend == "torch" and precision == "int8":
+            raise ValueError(
+                "precision int8 needs backend onnx (the torch backend runs fp32 or bf16)"
+            )
         refine_passes = REFINE_PASSES if refine_passes is None else refine_passes
         if (
             isinstance(refine_passes, bool)
@@ -380,9 +386,10 @@ class TinyCenterNetDetector(Detector):
         if backend == "onnx":
             from agents.perception.onnx_backend import load_net
 
-            self._ort_dense = load_net(self.weights, "dense")
+            q = "_int8" if precision == "int8" else ""
+            self._ort_dense = load_net(self.weights, "dense" + q)
             if self.refiner is not None:
-                self._ort_refiner = load_net(self.refiner_weights or self.weights, "refiner")
+                self._ort_refiner = load_net(self.refiner_weights or self.weights, "refiner" + q)
 
     def _workers(self, workers: int) -> ThreadPoolExecutor | None:
         """A pool of at least ``workers`` threads (None for fewer than two)."""

@@ -33,7 +33,7 @@ import numpy as np
 OPSET = 17
 EXPORT_VERSION = 1  # bump when the exported graphs change for the same weights
 CACHE_ENV = "MAVSIM_CACHE_DIR"
-PARTS = ("dense", "refiner")
+PARTS = ("dense", "refiner", "dense_int8", "refiner_int8")  # int8: ``quantize.py``
 
 
 def cache_dir() -> Path:
@@ -60,7 +60,12 @@ def graph_path(weights: str | os.PathLike[str], part: str) -> Path:
     if part not in PARTS:
         raise ValueError(f"part must be one of {PARTS}, got {part!r}")
     digest = weights_digest(weights)[:24]
-    return cache_dir() / f"{Path(weights).stem}-{digest}-{part}-opset{OPSET}-v{EXPORT_VERSION}.onnx"
+    version = f"v{EXPORT_VERSION}"
+    if part.endswith("_int8"):
+        from agents.perception.quantize import INT8_VERSION
+
+        version += f"-q{INT8_VERSION}"
+    return cache_dir() / f"{Path(weights).stem}-{digest}-{part}-opset{OPSET}-{version}.onnx"
 
 
 def export_dense(model) -> bytes:
@@ -176,6 +181,7 @@ class OrtNet:
     def __init__(self, graph: bytes) -> None:
         import onnxruntime as ort
 
+        self.graph = graph
         self.session = ort.InferenceSession(
             graph, session_options(), providers=["CPUExecutionProvider"]
         )
@@ -202,7 +208,29 @@ def _net(weights: str, part: str, mtime_ns: int, size: int) -> OrtNet:
             raise ValueError(f"{weights}: no box refiner in this weights file")
         return export_refiner(fuse_refiner(refiner))
 
+    if part.endswith("_int8"):
+        return OrtNet(cached_graph(weights, part, lambda: _int8_graph(weights, part)))
     return OrtNet(cached_graph(weights, part, build))
+
+
+def _int8_graph(weights: str, part: str) -> bytes:
+    """The int8 graph of ``part`` (``dense_int8`` or ``refiner_int8``), calibrated as
+    ``quantize`` says (the refiner on the windows of this file's own float32 detector)."""
+    from agents.perception import quantize
+
+    images, blur = quantize.calibration_frames()
+    if part == "dense_int8":
+        fp32 = load_net(weights, "dense")
+        return quantize.quantize(
+            fp32.graph, quantize.dense_feeds(images), quantize.KEEP_FP32["dense"]
+        )
+    from agents.perception.centernet import TinyCenterNetDetector
+
+    det = TinyCenterNetDetector(weights, precision="fp32", backend="onnx", refine=True)
+    feeds = quantize.refiner_feeds(det, images, blur)
+    return quantize.quantize(
+        load_net(weights, "refiner").graph, feeds, quantize.KEEP_FP32["refiner"]
+    )
 
 
 def load_net(weights: str | os.PathLike[str], part: str) -> OrtNet:

@@ -42,11 +42,11 @@ EVAL_PRESET_HELP = (
     "the weights."
 )
 
-# held-out evaluation: 60 scenes never used to train, tune or pick weights (training draws
+# held-out evaluation: 160 scenes never used to train, tune or pick weights (training draws
 # seeds from 1 000 000; seeds 0-11 were the evaluation set and 100-159 validation until the
-# ONNX Runtime issue, and were looked at many times): a 95 % interval of AP within 60 m about
-# +-0.02 wide, where 12 scenes gave +-0.05 (docs/DETECTOR.md)
-DEFAULT_EVAL_SEEDS = "10000-10059"
+# ONNX Runtime issue, and were looked at many times): a 95 % interval of AP within 60 m
+# +-0.019 wide in clear weather, where 60 scenes gave +-0.027 and 12 +-0.05 (docs/DETECTOR.md)
+DEFAULT_EVAL_SEEDS = "10000-10159"
 # kept in step with agents.perception.train.RefinerConfig.time_budget_s and
 # agents.perception.centernet.OPERATING_THRESHOLD (tests/test_detector.py checks):
 REFINER_BUDGET_S = 2700.0
@@ -86,8 +86,10 @@ def parse_seeds(text: str) -> list[int]:
 
 
 PRECISION_HELP = (
-    "auto (default: bf16 where the CPU runs it natively, else fp32), fp32, or bf16 (bfloat16 "
-    "autocast: 2-3x faster on CPUs with AMX or AVX-512 BF16, boxes differ slightly)."
+    "auto (default: bf16 where the CPU runs it natively, else fp32), fp32, bf16 (torch "
+    "backend: bfloat16 autocast, 2-3x faster on CPUs with AMX or AVX-512 BF16, boxes differ "
+    "slightly) or int8 (onnx backend: static quantisation calibrated on training scenes, "
+    "agents/perception/quantize.py)."
 )
 
 
@@ -116,12 +118,16 @@ def _detector(
 ):
     from agents.perception import TinyCenterNetDetector
 
-    if precision not in ("auto", "fp32", "bf16"):
-        raise UserError(f"--precision {precision!r}: expected auto, fp32 or bf16")
+    if precision not in ("auto", "fp32", "bf16", "int8"):
+        raise UserError(f"--precision {precision!r}: expected auto, fp32, bf16 or int8")
     if backend not in ("onnx", "torch"):
         raise UserError(f"--backend {backend!r}: expected onnx or torch")
     if backend == "onnx" and precision == "bf16":
-        raise UserError("--precision bf16: needs --backend torch (the onnx backend is float32)")
+        raise UserError(
+            "--precision bf16: needs --backend torch (the onnx backend runs fp32 or int8)"
+        )
+    if backend == "torch" and precision == "int8":
+        raise UserError("--precision int8: needs --backend onnx (torch runs fp32 or bf16)")
     try:
         return TinyCenterNetDetector(
             weights,
@@ -461,6 +467,20 @@ def _setting(weights: Path, imgs, blur, repeats: int, refiner_weights: Path | No
     }
 
 
+def _int8_setting(weights: Path, imgs, blur, repeats: int) -> dict:
+    """The default's networks in int8 (``agents/perception/quantize.py``) against the same in
+    fp32 on ONNX Runtime, interleaved: the int8 block with an ``fp32`` block and
+    ``speedup_vs_fp32``."""
+    dets = {p: _detector(weights, OPERATING_THRESHOLD, p, backend="onnx") for p in ("int8", "fp32")}
+    t = _time_backends(dets, imgs, blur, repeats)
+    return {
+        **t["int8"],
+        "backend": "onnx",
+        "fp32": t["fp32"],
+        "speedup_vs_fp32": round(t["int8"]["frames_per_s"] / t["fp32"]["frames_per_s"], 2),
+    }
+
+
 def bench_detector_command(
     batch: Annotated[int, typer.Option(min=1, max=256, help="Batch size.")] = 11,
     repeats: Annotated[
@@ -472,6 +492,14 @@ def bench_detector_command(
         typer.Option(help="Weights file of the other settings' network (fast and balanced)."),
     ] = PRESET_WEIGHTS["fast"],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    int8: Annotated[
+        bool,
+        typer.Option(
+            "--int8",
+            help="Also time the default's int8 networks against fp32 (the first run on a "
+            "machine calibrates and caches them, about 25 s).",
+        ),
+    ] = False,
 ) -> None:
     """Batched CPU throughput at 320 x 192 and single-image latency, threads = cores available,
     for the default, fast and balanced settings on both backends (ONNX Runtime, the default,
@@ -527,6 +555,8 @@ def bench_detector_command(
             )["frames_per_s"],
         },
     }
+    if int8:
+        result["int8"] = _int8_setting(weights, imgs, blur, repeats)
     result["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     # the issue's floors (judged on a quiet machine; the JSON says the load it ran under)
     result["floors"] = FLOORS
@@ -562,6 +592,13 @@ def bench_detector_command(
             f"\n{label}: [bold]{b['frames_per_s']:.0f} frames/s[/bold] batched, torch "
             f"{b['torch']['frames_per_s']:.0f} ({b['speedup_vs_torch']:.2f}x); single image p50 "
             f"{b['latency_ms_p50']} ms"
+        )
+    if "int8" in result:
+        q = result["int8"]
+        line += (
+            f"\nint8 (the default's networks quantised): [bold]{q['frames_per_s']:.0f} frames/s"
+            f"[/bold] batched, fp32 {q['fp32']['frames_per_s']:.0f} in the same run "
+            f"({q['speedup_vs_fp32']:.2f}x); single image p50 {q['latency_ms_p50']} ms"
         )
     met = result["meets_floor"]
     line += (
