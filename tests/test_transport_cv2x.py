@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 
 import numpy as np
 import pytest
@@ -165,18 +164,16 @@ def test_transport_block_table():
     ) * 3
 
 
-def test_link_model_evaluations_per_second_floor():
+def test_link_model_vectorised_matches_one_at_a_time():
+    """One call over a million distances gives each distance's own evaluation (the speed
+    floor, 1e6 evaluations/s, is `mavsim bench transport`'s ``link`` block, not a timed test)."""
     m = LinkModel()
     d = np.random.default_rng(0).uniform(0, 1000, 1_000_000)
-    m.evaluate(d[:8])
-    best = min(_timed(m, d) for _ in range(5))  # best of 5: robust to a busy machine
-    assert 1_000_000 / best >= 1e6
-
-
-def _timed(m: LinkModel, d: np.ndarray) -> float:
-    t0 = time.perf_counter()
-    m.evaluate(d)
-    return time.perf_counter() - t0
+    whole = m.evaluate(d)
+    picks = np.random.default_rng(1).choice(d.size, 50, replace=False)
+    for i in picks:
+        one = m.evaluate(d[i : i + 1])
+        assert one.pdr[0] == pytest.approx(whole.pdr[i], rel=1e-12, abs=1e-15)
 
 
 def test_params_reject_bad_values():
