@@ -237,8 +237,20 @@ def test_camera_rotation_matches_renderer() -> None:
 def test_message_lines_and_link_colours() -> None:
     ok = MessageRecord("vehicle_2", "ego", "Detections", 14, 3, True, None)
     lost = MessageRecord("vehicle_2", "ego", "Detections", 15, 3, False, "collision")
-    assert message_line(ok) == "vehicle_2 -> ego Detections seq 14: delivered"
-    assert message_line(lost) == "vehicle_2 -> ego Detections seq 15: dropped (collision)"
+    assert message_line(ok) == "vehicle_2 -> ego Detections seq 14, 3 packets: delivered"
+    assert (
+        message_line(lost) == "vehicle_2 -> ego Detections seq 15, 3 packets: dropped (collision)"
+    )
+    chunk = MessageRecord(
+        "vehicle_2", "ego", "FrameChunk", 4, 12, False, "collision",
+        (("collision", 2), ("propagation", 1)),
+    )  # fmt: skip
+    assert message_line(chunk) == (
+        "vehicle_2 -> ego FrameChunk seq 4, 12 packets: dropped (collision; 3 of 12 packets "
+        "lost: collision 2, propagation 1)"
+    )
+    one = MessageRecord("ego", "vehicle_2", "Volunteer", 1, 1, True, None)
+    assert message_line(one) == "ego -> vehicle_2 Volunteer seq 1: delivered"
     assert link_color(0.0)[0] > link_color(0.0)[1] and link_color(1.0)[1] > link_color(1.0)[0]
 
 

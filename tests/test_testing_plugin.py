@@ -155,6 +155,10 @@ def test_forced_drops_show_their_cause(three, forced_drops) -> None:
     run = run_episode(fault(three.build()), steps=6)
     assert run.lost_by_cause(sender="vehicle_2") == {"sensing": len(run.fates(sender="vehicle_2"))}
     assert run.summary["lost_messages_by_cause"].get("sensing", 0) >= 1
+    # per-packet fates: every packet of those messages was lost, and to that cause
+    lost = run.fates(sender="vehicle_2", receiver="ego")
+    assert lost and all(f.lost_packets == (("sensing", f.packets),) for f in lost)
+    assert all(f.lost_packets == () for f in run.fates(sender="vehicle_1") if f.delivered)
 
 
 def test_an_extra_delay_holds_messages_back(three, base_run, extra_delay) -> None:

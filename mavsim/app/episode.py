@@ -307,7 +307,9 @@ class Episode:
                 )
             }
         msgs = tuple(
-            MessageRecord(f.sender, f.receiver, f.kind, f.seq, f.packets, f.delivered, f.cause)
+            MessageRecord(
+                f.sender, f.receiver, f.kind, f.seq, f.packets, f.delivered, f.cause, f.lost_packets
+            )
             for f in log.fates
         )
         self.recorder.log_step(

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -72,7 +73,8 @@ class SentMessage:
 
 @dataclass(frozen=True, slots=True)
 class MessageFate:
-    """One message at one intended receiver: delivered, or the cause of its first lost packet."""
+    """One message at one intended receiver: delivered, or the cause of its first lost packet;
+    ``lost_packets``: how many of its ``packets`` were lost there, per cause (sorted by cause)."""
 
     step: int
     sender: str
@@ -85,6 +87,7 @@ class MessageFate:
     cause: str | None
     delay_steps: int = 0
     """Extra steps a delivered message waits before its receiver sees it (a fault)."""
+    lost_packets: tuple[tuple[str, int], ...] = ()
 
 
 class Radio:
@@ -222,10 +225,12 @@ class Radio:
         for receiver in {r for _, r, _ in due}:  # held messages first: they were sent earlier
             inbox[receiver] = [m for _, r, m in due if r == receiver] + inbox[receiver]
         causes: dict[tuple[str, str, int], str] = {}
+        lost: dict[tuple[str, str, int], Counter[str]] = {}
         for a in self.agents:
             drops = self.links[a].drops
             for d in drops[self._drop_marks[a] :]:
                 causes.setdefault((a, d.sender, d.seq), d.cause)
+                lost.setdefault((a, d.sender, d.seq), Counter())[d.cause] += 1
             self._drop_marks[a] = len(drops)
         fates = []
         for m in self._sent:
@@ -245,6 +250,7 @@ class Radio:
                         ok,
                         None if ok else causes.get(key, "late"),
                         delay,
+                        tuple(sorted(lost[key].items())) if key in lost else (),
                     )
                 )
         self._sent = []

@@ -92,11 +92,21 @@ def link_color(ratio: float) -> tuple[int, int, int]:
 
 
 def message_line(msg: MessageRecord) -> str:
-    """One text-log line: ``vehicle_2 -> ego Detections seq 14: delivered``."""
+    """One text-log line: ``vehicle_2 -> ego Detections seq 14: delivered``; a message of
+    several packets says how many (``FrameChunk seq 3, 12 packets: delivered``), and a lost one
+    how many of them were lost, per cause (``dropped (collision; 3 of 12 packets lost:
+    collision 2, propagation 1)``)."""
     head = f"{msg.sender} -> {msg.receiver} {msg.kind} seq {msg.seq}"
+    if msg.packets > 1:
+        head += f", {msg.packets} packets"
     if msg.delivered:
         return f"{head}: delivered"
-    return f"{head}: dropped ({msg.cause or 'unknown'})"
+    why = msg.cause or "unknown"
+    if msg.lost_packets:
+        n = sum(k for _, k in msg.lost_packets)
+        per = ", ".join(f"{cause} {k}" for cause, k in msg.lost_packets)
+        why += f"; {n} of {msg.packets} packet{'s' if msg.packets > 1 else ''} lost: {per}"
+    return f"{head}: dropped ({why})"
 
 
 def default_blueprint(agents: list[str], *, ego: str = EGO) -> rrb.Blueprint:

@@ -50,6 +50,8 @@ class MessageRecord:
         delivered: True when every packet arrived.
         cause: Cause of the first lost packet (``"collision"``, ``"sensing"``, ``"propagation"``,
             ``"half_duplex"``), None when delivered.
+        lost_packets: How many packets were lost, per cause, sorted by cause (the per-packet
+            fates; empty when every packet arrived).
     """
 
     sender: str
@@ -59,6 +61,7 @@ class MessageRecord:
     packets: int
     delivered: bool
     cause: str | None
+    lost_packets: tuple[tuple[str, int], ...] = ()
 
 
 @dataclass(frozen=True)
