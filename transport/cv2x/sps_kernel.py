@@ -74,6 +74,7 @@ def _reselect(
     u_pick,
     tie_seed,
     sci_age,
+    random_candidates,
 ):
     """Index (offset * n_sub + subchannel) of the resource vehicle ``m`` selects at ``t``."""
     n_res = rri * n_sub
@@ -132,6 +133,9 @@ def _reselect(
                 cnt += 1
         rssi = tot / max(cnt, 1)
         h = _splitmix(tie_seed ^ np.uint64(r))
+        if random_candidates:  # diagnostic: a uniform subset of the non-excluded resources
+            score[r] = float(h >> np.uint64(11)) / 9007199254740992.0
+            continue
         score[r] = rssi * (1.0 + 1e-9 * (float(h >> np.uint64(11)) / 9007199254740992.0))
         if rssi == 0.0:
             score[r] = 1e-300 * (float(h >> np.uint64(11)) / 9007199254740992.0)
@@ -185,6 +189,8 @@ def run_period(
     lost,
     first_stats,
     sci_age,
+    random_candidates,
+    interferes,
 ):
     """Simulate subframes ``period * rri .. period * rri + rri - 1``, updating state in place.
 
@@ -229,6 +235,7 @@ def run_period(
                         u_pick[j],
                         _splitmix(tie_seed ^ np.uint64(j * 7919 + 1)),
                         sci_age,
+                        random_candidates,
                     )
             counter[j] -= 1
             off = res[j] // n_sub
@@ -252,7 +259,8 @@ def run_period(
                     continue
                 rx = mean_rx_dbm[j, i] - sign * shadow_db[j, i]
                 p_mw = 10.0 ** (rx / 10.0)
-                tx_mw[c, i] += p_mw
+                if interferes[j, i]:
+                    tx_mw[c, i] += p_mw
                 if monitored[i, f, slot]:
                     hist[i, f, c, slot] += p_mw
                     if rx >= sensing_threshold_dbm:

@@ -52,7 +52,9 @@ class SpsConfig:
         warmup_periods: periods run before tallying (at least the 10 of the sensing window).
         max_distance_m: largest Tx-Rx distance tallied.
         keep_probability: probability of keeping the resource when the counter expires.
-        counter_min, counter_max: reselection counter range (5..15).
+        counter_min, counter_max: reselection counter range; None: the 3GPP TS 36.321 5.14.1.1
+            range of the reservation interval (5..15 at >= 100 ms, 10..30 at 50 ms, 25..75 at
+            20 ms), whose mean is the paper's tau = lambda transmissions per reservation.
         sensing: False selects uniformly among all usable resources (no exclusion, no RSSI).
         unavailable_fraction: resources occupied by traffic outside the simulation.
         collision_rule: "sinr" (BLER with interference) or "resource" (any co-channel use).
@@ -62,7 +64,15 @@ class SpsConfig:
             above P_SEN, so any threshold below P_SEN excludes every decoded reservation.
         placement: "equal" (spacing 1 / density) or "random" (uniform positions on the ring).
         bin_m: width of the distance bins of the tally, centred on multiples of it (default:
-            the equal spacing 1 / density).
+            the equal spacing 1 / density); pairs farther than ``max_distance_m`` are never
+            tallied, so the last bin is cut there (as in the published simulation's figures).
+        sci_periods: reservation periods whose SCIs announce a resource in the selection window.
+        candidate_rule: "rssi" (TS 36.213 14.1.1.6 steps 8-9: the lowest-S-RSSI 20 %) or
+            "random" (a uniform 20 % of the resources left after exclusion: the assumption of
+            Gonzalez-Martin eq. 26, kept as a diagnostic).
+        interference_range_m: None (every transmission interferes) or the distance beyond
+            which a transmission adds no interference (still sensed): a diagnostic for the
+            analytical model's cut at 1000 m (msepulcre/C-V2X CV2XMode4_Step2.m).
     """
 
     n_vehicles: int = 200
@@ -70,8 +80,8 @@ class SpsConfig:
     warmup_periods: int = 20
     max_distance_m: float = 500.0
     keep_probability: float = 0.0
-    counter_min: int = 5
-    counter_max: int = 15
+    counter_min: int | None = None
+    counter_max: int | None = None
     sensing: bool = True
     unavailable_fraction: float = 0.0
     collision_rule: Literal["sinr", "resource"] = "sinr"
@@ -81,11 +91,15 @@ class SpsConfig:
     placement: Literal["equal", "random"] = "random"
     bin_m: float | None = None
     sci_periods: int = 1
+    candidate_rule: Literal["rssi", "random"] = "rssi"
+    interference_range_m: float | None = None
 
     def __post_init__(self) -> None:
         if self.n_vehicles < 2 or self.periods < 1 or self.warmup_periods < 0:
             raise ValueError("n_vehicles >= 2, periods >= 1 and warmup_periods >= 0 are needed")
-        if not 1 <= self.counter_min <= self.counter_max:
+        if (self.counter_min is None) != (self.counter_max is None):
+            raise ValueError("give both counter_min and counter_max, or neither")
+        if self.counter_min is not None and not 1 <= self.counter_min <= self.counter_max:
             raise ValueError("counter range must satisfy 1 <= counter_min <= counter_max")
         if not 0.0 <= self.keep_probability <= 1.0 or not 0.0 <= self.unavailable_fraction < 1:
             raise ValueError("keep_probability in [0, 1], unavailable_fraction in [0, 1)")
@@ -95,6 +109,8 @@ class SpsConfig:
             raise ValueError(f"placement must be equal or random, not {self.placement!r}")
         if not 0.0 < self.candidate_fraction <= 1.0:
             raise ValueError("candidate_fraction must be in (0, 1]")
+        if self.candidate_rule not in ("rssi", "random"):
+            raise ValueError(f"candidate_rule must be rssi or random: {self.candidate_rule!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +124,18 @@ class SpsResult:
     first_transmissions: int  # vehicle 0's transmissions tallied
     cbr: float  # vehicle 0's channel busy ratio (S-RSSI > -94 dBm), averaged
     periods: int
+    seed_pdr: NDArray[np.float64] | None = None  # shape (runs, distances): each run's PDR
+
+    @property
+    def pdr_standard_error(self) -> NDArray[np.float64]:
+        """Standard error of ``pdr`` from the spread of independent runs (NaN with one run).
+
+        Packets of one run are correlated (fixed positions, persistent reservations), so the
+        binomial error of the pooled count would understate it."""
+        runs = self.seed_pdr
+        if runs is None or runs.shape[0] < 2:
+            return np.full(self.distance_m.shape, np.nan)
+        return runs.std(axis=0, ddof=1) / math.sqrt(runs.shape[0])
 
     def rate(self, cause: str) -> NDArray[np.float64]:
         """Unconditional loss rate of one cause per distance."""
@@ -139,6 +167,7 @@ class SpsResult:
             raise ValueError("cannot merge runs with different distance bins")
         n0, n1 = self.first_transmissions, other.first_transmissions
         cbr = (self.cbr * n0 + other.cbr * n1) / max(n0 + n1, 1)
+        runs = [r.seed_pdr if r.seed_pdr is not None else r.pdr[None, :] for r in (self, other)]
         return replace(
             self,
             sent=self.sent + other.sent,
@@ -147,13 +176,23 @@ class SpsResult:
             first_transmissions=n0 + n1,
             cbr=cbr,
             periods=self.periods + other.periods,
+            seed_pdr=np.concatenate(runs, axis=0),
         )
+
+
+def reselection_counter_range(rri_ms: int) -> tuple[int, int]:
+    """3GPP TS 36.321 5.14.1.1: the SL reselection counter range for a reservation interval."""
+    if rri_ms >= 100:
+        return 5, 15
+    if rri_ms >= 50:
+        return 10, 30
+    return 25, 75
 
 
 def _geometry(
     params: Cv2xParams, config: SpsConfig, rng: np.random.Generator
-) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
-    """Mean received power per directed pair, tally bin per pair (-1: none), bin centres."""
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Mean received power and tally bin (-1: none) per directed pair, bin centres, distances."""
     n = config.n_vehicles
     spacing_m = 1.0 / params.density_per_m
     ring_m = n * spacing_m
@@ -170,9 +209,9 @@ def _geometry(
     n_bins = math.floor(config.max_distance_m / bin_m + 1e-9)
     b = np.rint(dist / bin_m).astype(np.int64) - 1  # bin k - 1: distances k bin_m +- bin_m / 2
     centres = np.arange(1, n_bins + 1) * bin_m
-    b[(b < 0) | (b >= n_bins)] = -1
+    b[(b < 0) | (b >= n_bins) | (dist > config.max_distance_m + 1e-9)] = -1
     np.fill_diagonal(b, -1)
-    return mean_rx, b, centres
+    return mean_rx, b, centres, dist
 
 
 def simulate_sps(params: Cv2xParams, config: SpsConfig, rng: np.random.Generator) -> SpsResult:
@@ -184,16 +223,25 @@ def simulate_sps(params: Cv2xParams, config: SpsConfig, rng: np.random.Generator
     n_sub = p.subchannels
     n_res = rri * n_sub
     n_cand = max(1, round(c.candidate_fraction * n_res))
+    c_lo, c_hi = (
+        reselection_counter_range(rri)
+        if c.counter_min is None or c.counter_max is None
+        else (c.counter_min, c.counter_max)
+    )
     noise_dbm = noise_power_dbm(p.bandwidth_hz * p.packet_rbs / p.total_rbs, p.noise_figure_db)
     bx, by = (np.asarray(v, dtype=np.float64) for v in BLER_CURVES[p.bler_coding])
 
-    mean_rx, tally_bin, centres = _geometry(p, c, rng)
+    mean_rx, tally_bin, centres, dist = _geometry(p, c, rng)
+    if c.interference_range_m is None:
+        interferes = np.ones(dist.shape, dtype=bool)
+    else:
+        interferes = dist <= c.interference_range_m
     usable = np.ones(n_res, dtype=bool)
     if c.unavailable_fraction > 0:
         usable[rng.choice(n_res, round(c.unavailable_fraction * n_res), replace=False)] = False
     res = rng.choice(np.flatnonzero(usable), n).astype(np.int64)
     gen_offset = rng.integers(0, rri, n).astype(np.int64)
-    counter = rng.integers(c.counter_min, c.counter_max + 1, n).astype(np.int64)
+    counter = rng.integers(c_lo, c_hi + 1, n).astype(np.int64)
     delay = (res // n_sub - gen_offset) % rri
     next_tx = gen_offset + np.where(delay > 0, delay, rri) - rri  # first packets at t < rri
     next_tx[next_tx < 0] += rri
@@ -228,7 +276,7 @@ def simulate_sps(params: Cv2xParams, config: SpsConfig, rng: np.random.Generator
             u_fate,
             rng.random(n),
             rng.random(n),
-            rng.integers(c.counter_min, c.counter_max + 1, n).astype(np.int64),
+            rng.integers(c_lo, c_hi + 1, n).astype(np.int64),
             np.uint64(rng.integers(0, 2**63)),
             hist,
             monitored,
@@ -250,8 +298,11 @@ def simulate_sps(params: Cv2xParams, config: SpsConfig, rng: np.random.Generator
             lost,
             stats if counting else warm_stats,
             rri * c.sci_periods,
+            c.candidate_rule == "random",
+            interferes,
         )
     first = int(stats[0])
+    pdr = 1.0 - lost.sum(axis=1) / np.maximum(sent, 1)
     return SpsResult(
         centres,
         sent,
@@ -260,6 +311,7 @@ def simulate_sps(params: Cv2xParams, config: SpsConfig, rng: np.random.Generator
         first,
         float(stats[2] / max(first, 1)),
         c.periods,
+        pdr[None, :],
     )
 
 
