@@ -33,6 +33,31 @@ def test_channel_json_matches_the_link_model():
     assert np.allclose([r["delta_sen"] for r in data["rows"]], e.delta_sen)
 
 
+def test_channel_montecarlo_rows_carry_pdr_causes_and_standard_error():
+    result = CliRunner().invoke(
+        _app(channel_command),
+        [
+            "--distances",
+            "100",
+            "--density-per-m",
+            "0.03",
+            "--montecarlo",
+            "--seeds",
+            "2",
+            "--periods",
+            "3",
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    row = out["rows"][0]
+    assert 0.0 <= row["pdr_montecarlo"] <= 1.0 and row["montecarlo_packets"] > 0
+    assert row["pdr_montecarlo_se"] is not None and row["pdr_montecarlo_se"] >= 0.0
+    assert set(row["montecarlo_shares"]) == {"half_duplex", "sensing", "propagation", "collision"}
+    assert out["montecarlo"]["ring_m"] == 5000.0
+
+
 def test_channel_table_and_paper_options():
     result = CliRunner().invoke(
         _app(channel_command), ["--collision", "paper", "--combination", "paper"]

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 DEFAULT_DISTANCES = "0,50,100,150,200,250,300,350,400,450,500"
 MONTECARLO_BIN_M = 10.0
-MONTECARLO_MIN_RING_M = 2000.0
+MONTECARLO_MIN_RING_M = 5000.0  # shorter rings are not converged (docs/TRANSPORT.md)
 MONTECARLO_INTERFERENCE_M = 1000.0
 
 
@@ -68,8 +68,9 @@ def add_montecarlo(result: dict, params: Cv2xParams, seeds: int, periods: int) -
     """Add ``pdr_montecarlo`` and the Monte Carlo's per-cause loss shares to every row.
 
     The ring holds vehicles at uniform random positions at ``params.density_per_m``, long enough
-    for every tallied distance plus 1 km of interferers on each side (at least 2 km); each row
-    reads the 10 m distance bin nearest its distance. Seeds 0..K-1 are independent runs.
+    for every tallied distance plus 1 km of interferers on each side (at least 5 km); each row
+    reads the 10 m distance bin nearest its distance. Seeds 0..K-1 are independent runs;
+    ``pdr_montecarlo_se`` is the standard error from their spread (null with one seed).
     """
     import numpy as np
 
@@ -88,6 +89,8 @@ def add_montecarlo(result: dict, params: Cv2xParams, seeds: int, periods: int) -
     for row in result["rows"]:
         k = mc.at(max(row["distance_m"], MONTECARLO_BIN_M))
         row["pdr_montecarlo"] = float(mc.pdr[k])
+        se = float(mc.pdr_standard_error[k])
+        row["pdr_montecarlo_se"] = se if math.isfinite(se) else None
         row["montecarlo_shares"] = {c: float(mc.rate(c)[k]) for c in CAUSE_COLUMNS}
         row["montecarlo_packets"] = int(mc.sent[k])
     result["montecarlo"] = {
