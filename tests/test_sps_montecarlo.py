@@ -43,15 +43,13 @@ PUBLISHED_BIN_M = 25.0
 DOCUMENTED_TOLERANCE = {(0.3, 500): 0.045}
 
 
-def published_gap(
-    beta: float, periods: int, seeds: int, warmup_periods: int = 20
-) -> tuple[np.ndarray, np.ndarray]:
+def published_gap(beta: float, periods: int, seeds: int) -> tuple[np.ndarray, np.ndarray]:
     """MC PDR minus the published simulation's at 100..500 m, and the MC's standard error."""
     params = Cv2xParams(tx_power_dbm=23.0, density_per_m=beta)
     cfg = SpsConfig(
         n_vehicles=round(RING_M * beta),
         periods=periods,
-        warmup_periods=warmup_periods,
+        warmup_periods=20,  # 10 is too short: the random initial resources still collide
         bin_m=PUBLISHED_BIN_M,
         max_distance_m=500.0,
     )
@@ -159,8 +157,8 @@ def test_standard_error_comes_from_independent_runs():
 
 @pytest.mark.parametrize("beta", [0.1, 0.2, 0.3])
 def test_matches_published_simulation_short(beta):
-    """A short run (1 seed, 10 + 15 periods): every point within 0.06, the mean within 0.03."""
-    gap, _ = published_gap(beta, periods=15, seeds=1, warmup_periods=10)
+    """A short run (1 seed, 20 + 10 periods): every point within 0.06, the mean within 0.03."""
+    gap, _ = published_gap(beta, periods=10, seeds=1)
     assert np.max(np.abs(gap)) <= 0.06, gap
     assert np.mean(np.abs(gap)) <= 0.03, gap
 
