@@ -85,7 +85,7 @@ class LossyLink:
         self._seq = 0
         self._pending: dict[tuple[str, int], dict[int, bytes | None]] = {}
         self._lock = threading.Lock()
-        self._link_cache: dict[tuple[float, float], tuple[list[str], np.ndarray, float]] = {}
+        self._link_cache: dict[tuple[float, float], tuple[list[str], list[float], float]] = {}
         self.last_message_bytes = 0  # the encoded size of the last message ``send`` published
 
     @property
@@ -237,8 +237,11 @@ class LossyLink:
                 n_transmitters=self.n_transmitters,
             )
             shares = errors.loss_shares()
-            edges = np.cumsum(np.stack([np.broadcast_to(v, (1,)) for v in shares.values()]), axis=0)
-            link = (list(shares), edges[:, 0], float(np.broadcast_to(errors.pdr, (1,))[0]))
+            edges, total = [], 0.0
+            for v in shares.values():  # the running sum (cumsum) of the causes' shares
+                total += float(np.reshape(v, -1)[0])
+                edges.append(total)
+            link = (list(shares), edges, float(np.reshape(errors.pdr, -1)[0]))
             if len(self._link_cache) >= LINK_CACHE_SIZE:
                 self._link_cache.clear()
             self._link_cache[key] = link
@@ -250,7 +253,7 @@ class LossyLink:
             if forced is not None:
                 return forced, pdr
         u = drop_uniform_one(self.seed, int(step), sender, self.agent, int(seq), int(packet_index))
-        which = int(np.sum(u >= edges))
+        which = sum(u >= e for e in edges)
         return (None if which == len(names) else names[which]), pdr
 
     def decide_many(

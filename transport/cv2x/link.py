@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from transport.cv2x.bler import propagation_error
-from transport.cv2x.collision import collision_table
+from transport.cv2x.collision import CollisionCurve, collision_table
 from transport.cv2x.paper import available_rbs, paper_collision_error
 from transport.cv2x.params import MAX_RESERVED_SHARE, Cv2xParams
 from transport.cv2x.pathloss import generic_pathloss_db, winner_b1_pathloss_db
@@ -27,6 +27,8 @@ _PRO_TABLE_MIN_DBM = -160.0
 _PRO_TABLE_MAX_DBM = 40.0
 _PRO_TABLE_STEP_DB = 0.05
 COLLISION_POWER_STEP_DB = 1.0
+COLLISION_CURVES_KEPT = 1024
+"""Collision curves a model keeps by (reserved share, link power) before starting over."""
 """The collision term is tabulated per transmit power rounded to this step."""
 RESERVED_SHARE_STEP = 0.005
 """The scheduled (CP) share of the channel is rounded to this step (one table per value)."""
@@ -86,6 +88,7 @@ class LinkModel:
     def __init__(self, params: Cv2xParams | None = None) -> None:
         self.params = params or Cv2xParams()
         self.reserved_share = self.params.reserved_share
+        self._collision_at: dict[tuple[float, float], CollisionCurve] = {}
 
     def set_reserved_share(self, share: float) -> float:
         """Set the share of the channel (RBs x subframes) scheduled traffic takes from the
@@ -98,6 +101,18 @@ class LinkModel:
         u = min(round(share / RESERVED_SHARE_STEP) * RESERVED_SHARE_STEP, MAX_RESERVED_SHARE)
         self.reserved_share = float(round(u, 6))
         return self.reserved_share
+
+    def _collision_curve(self, p: Cv2xParams, link_power_dbm: float) -> CollisionCurve:
+        """``collision_table`` of ``p`` (these parameters at some reserved share) at a link
+        power, kept per model by (share, power): no parameter hashing per packet."""
+        key = (p.reserved_share, link_power_dbm)
+        curve = self._collision_at.get(key)
+        if curve is None:
+            curve = collision_table(replace(p, link_power_dbm=link_power_dbm))
+            if len(self._collision_at) >= COLLISION_CURVES_KEPT:
+                self._collision_at.clear()
+            self._collision_at[key] = curve
+        return curve
 
     @cached_property
     def _pro_grid(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -138,10 +153,14 @@ class LinkModel:
             return np.interp(distance_m, curve.distance_m, curve.collision)
         pt = np.broadcast_to(np.asarray(tx_power_dbm, dtype=np.float64), distance_m.shape)
         key = np.round(pt / COLLISION_POWER_STEP_DB) * COLLISION_POWER_STEP_DB
+        if key.size == 1:  # one link (a packet's): no grouping
+            curve = self._collision_curve(p, float(key.reshape(-1)[0]))
+            one = np.interp(distance_m, curve.distance_m, curve.collision)
+            return np.asarray(one, dtype=np.float64).reshape(distance_m.shape)
         out = np.empty(distance_m.shape)
         for u in np.unique(key):
             mask = key == u
-            curve = collision_table(replace(p, link_power_dbm=float(u)))
+            curve = self._collision_curve(p, float(u))
             out[mask] = np.interp(distance_m[mask], curve.distance_m, curve.collision)
         return out
 
