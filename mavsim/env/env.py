@@ -39,6 +39,9 @@ from transport.cv2x.link import FixedPdrLinkModel, LinkModel
 from transport.lossy import LossyLink
 from transport.messages import Message
 
+POSITION_CACHE_SIZE = 4096
+"""Receiver positions kept by (agent, step) before the cache starts over."""
+
 __all__ = [
     "EGO",
     "CooperativePerceptionEnv",
@@ -99,6 +102,8 @@ class CooperativePerceptionEnv(ParallelEnv):
         self.last_log: StepLog | None = None
         self._prefetched: tuple[int, dict[str, Frame]] | None = None
         self._poses: dict[str, CameraPose] = {}
+        self._positions: dict[tuple[str, int], tuple[float, float]] = {}
+        self._roi: tuple[int, dict[str, np.ndarray]] | None = None
 
     # ---- PettingZoo API ------------------------------------------------------------------
     def observation_space(self, agent: str) -> sp.spaces.Dict:
@@ -118,6 +123,7 @@ class CooperativePerceptionEnv(ParallelEnv):
         self._resets += 1
         self._seed = int(seed)
         self._close_radio()
+        self._positions, self._roi = {}, None
         scene = self.scene.model_copy(update={"seed": self._seed})
         self.world = World.from_scene(scene)
         self._renderer = Renderer(self.world, rng_for(self._seed, "render"))
@@ -260,7 +266,12 @@ class CooperativePerceptionEnv(ParallelEnv):
         anyone sees them (``truth.roi_truth``: ``index``, ``feet_xy_m``, ``height_m``,
         ``range_m``, ``image_box_xyxy_px``)."""
         assert self.world is not None
-        return roi_truth(self.world, self.t_s, self.frames[EGO], self.scene.episode.roi_ahead_m)
+        if self._roi is None or self._roi[0] != self.step_count:  # asked twice a step
+            truth = roi_truth(
+                self.world, self.t_s, self.frames[EGO], self.scene.episode.roi_ahead_m
+            )
+            self._roi = (self.step_count, truth)
+        return dict(self._roi[1])
 
     def visual_ranges(self) -> tuple[np.ndarray, np.ndarray]:
         """Arc length x_m and effective visual range min(R_it, MOR) in m of every vehicle at the
@@ -309,9 +320,16 @@ class CooperativePerceptionEnv(ParallelEnv):
         return max(1, self.scene.cp.select + 1)
 
     def _position_at(self, agent: str, step: int) -> tuple[float, float]:
-        assert self.world is not None
-        pose = self.world.camera_pose(self._vehicle[agent], step * self.scene.cp.dt_s)
-        return pose.x_m, pose.y_m
+        """``agent``'s camera x, y at ``step`` (kept: every packet a receiver takes asks)."""
+        key = (agent, step)
+        pos = self._positions.get(key)
+        if pos is None:
+            assert self.world is not None
+            pose = self.world.camera_pose(self._vehicle[agent], step * self.scene.cp.dt_s)
+            if len(self._positions) >= POSITION_CACHE_SIZE:
+                self._positions.clear()
+            pos = self._positions[key] = (pose.x_m, pose.y_m)
+        return pos
 
     def _close_radio(self) -> None:
         if self._radio is not None:

@@ -545,9 +545,15 @@ class Recorder:
         stream = self._stream
         if stream is None:
             return
+        indexes: dict[tuple[tuple[int, ...], tuple[float, ...]], list[rr.TimeColumn]] = {}
         for entity, rows in self._rows.items():
             if rows.steps:
-                stream.send_columns(entity, indexes=rows.indexes(), columns=rows.columns())
+                # most entities have a row every step: their time columns are built once
+                key = (tuple(rows.steps), tuple(rows.times_s))
+                index = indexes.get(key)
+                if index is None:
+                    index = indexes[key] = rows.indexes()
+                stream.send_columns(entity, indexes=index, columns=rows.columns())
                 rows.clear()
         self._steps_buffered = 0
         stream.flush()  # on disk now: a killed process keeps every step sent so far
