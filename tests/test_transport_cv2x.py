@@ -187,3 +187,19 @@ def test_params_reject_bad_values():
     ):
         with pytest.raises(ValueError):
             Cv2xParams(**bad)
+
+
+def test_one_link_at_its_power_equals_the_same_link_among_many():
+    """A packet's single-link evaluation (cached curve, no grouping) gives exactly what the
+    link gets inside a batch of links at mixed powers."""
+    model = LinkModel(Cv2xParams(density_per_m=0.06, collision_at_link_power=True))
+    rng = np.random.default_rng(4)
+    dist = rng.uniform(5.0, 900.0, 40)
+    power = rng.choice([-3.0, 10.0, 17.4, 23.0], 40)
+    batch = model.evaluate(dist, power, n_transmitters=4)
+    shares = batch.loss_shares()
+    for i in range(dist.size):
+        one = model.evaluate(np.array([dist[i]]), power[i], n_transmitters=4)
+        assert one.pdr[0] == batch.pdr[i] and one.delta_col[0] == batch.delta_col[i]
+        for cause, v in one.loss_shares().items():
+            assert v[0] == shares[cause][i]
