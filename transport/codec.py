@@ -46,7 +46,12 @@ def _hints(cls: type) -> list[tuple[str, Any]]:
     return [(f.name, hints[f.name]) for f in dataclasses.fields(cls)]
 
 
+_PLAIN_TYPES = frozenset({int, float, str, bytes, bool, type(None)})
+
+
 def _to_wire(value: Any) -> Any:
+    if type(value) in _PLAIN_TYPES:  # most fields: no dataclass or sequence checks
+        return value
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return [_to_wire(getattr(value, name)) for name, _ in _hints(type(value))]
     if isinstance(value, tuple | list):

@@ -28,6 +28,9 @@ def _column(name: str, value: np.ndarray, n: int, dtype: type) -> np.ndarray:
     return arr
 
 
+_EMPTY: dict[type, WorldDetections] = {}
+
+
 @dataclass(frozen=True)
 class WorldDetections:
     """n pedestrian detections on the ground plane, one row each.
@@ -88,8 +91,13 @@ class WorldDetections:
 
     @classmethod
     def empty(cls) -> WorldDetections:
-        """No detections."""
-        return cls(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, np.int64))
+        """No detections (one shared instance per class: its arrays are read-only)."""
+        cached = _EMPTY.get(cls)
+        if cached is None:
+            cached = _EMPTY[cls] = cls(
+                np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, np.int64)
+            )
+        return cached
 
     def take(self, index: np.ndarray) -> WorldDetections:
         """The rows ``index`` (integer indices or a boolean mask), in that order."""
