@@ -5,8 +5,8 @@ is matched against the same truth by the same three rules of ``mavsim.metrics``:
 against the seen truth with the unseen truth as ignore regions, ``match_bev_iou`` at each
 footprint-IoU threshold (the same truth and ignore regions), and ``match_bev`` against all the
 truth. ``BevTruth.prepare`` computes what depends on the truth alone (gates, line-of-sight
-directions, footprint boxes) once; ``match_bev_rules`` then computes one set of pairwise
-distances and footprint overlaps per source and gives the matches of the separate calls,
+directions, footprint boxes) once; ``match_bev_rules`` then matches one source by every rule
+in one compiled call (``mavsim.metrics_kernel``) and gives the matches of the separate calls,
 element for element (tests/test_metrics_matching.py).
 """
 
@@ -20,15 +20,16 @@ from mavsim.metrics import (
     DEFAULT_FOOTPRINT_M,
     Match,
     MetricsError,
-    _bev_match,
-    _gated_cost,
     _gates,
     _origin,
     _points,
     _score_order,
     _scores,
-    greedy_best,
 )
+from mavsim.metrics_kernel import bev_rules
+
+_NO_U = np.zeros((0, 2))
+_NO_GATE = np.zeros(0)
 
 
 @dataclass(frozen=True)
@@ -140,54 +141,27 @@ def match_bev_rules(
         if not 0.0 < t <= 1.0:
             raise MetricsError(f"iou_threshold: must be in (0, 1], got {t}")
     order = _score_order(scores)
-    cost = _gated_cost(pred, truth.xy, truth.gate, truth.u, truth.gate_along)
-    fp = truth.footprint_m
-    primary = _bev_match(pred, order, truth.xy, cost, truth.gt_cols, truth.ign_cols, fp)
-    every = _bev_match(pred, order, truth.xy, cost, np.arange(len(truth)), None, fp)
-    by_iou: dict[float, Match] = {}
-    if iou_thresholds:
-        iou, crowd = _footprint_overlaps(pred, truth)
-        for t in iou_thresholds:
-            by_iou[t] = _iou_match(iou, crowd, order, t)
+    thr = np.asarray(iou_thresholds, dtype=np.float64).reshape(-1)
+    out = bev_rules(
+        pred,
+        order.astype(np.int64),
+        truth.xy,
+        truth.gate,
+        _NO_U if truth.u is None else truth.u,
+        _NO_GATE if truth.gate_along is None else truth.gate_along,
+        truth.u is not None,
+        truth.gt_cols.astype(np.int64),
+        truth.ign_cols.astype(np.int64),
+        0.5 * truth.footprint_m,
+        truth.boxes,
+        truth.area,
+        thr,
+    )
+    p_gi, p_err, p_iou, p_ign, a_gi, a_err, a_iou, t_gi, t_val, t_ign = out
+    primary = Match(tp=p_gi >= 0, gt_index=p_gi, iou=p_iou, error_m=p_err, ignored=p_ign)
+    every = Match(tp=a_gi >= 0, gt_index=a_gi, iou=a_iou, error_m=a_err, ignored=None)
+    by_iou = {
+        t: Match(tp=t_gi[i] >= 0, gt_index=t_gi[i], iou=t_val[i], ignored=t_ign[i])
+        for i, t in enumerate(iou_thresholds)
+    }
     return BevMatches(primary, by_iou, every)
-
-
-def _footprint_overlaps(pred: np.ndarray, truth: BevTruth) -> tuple[np.ndarray, np.ndarray]:
-    """Footprint IoU (n, seen) with the ground truth and intersection over the prediction's
-    area (n, unseen) with the ignore regions (``box_iou_matrix``, ``crowd_overlap``)."""
-    half = 0.5 * truth.footprint_m
-    a = np.concatenate([pred - half, pred + half], axis=1)
-    b = truth.boxes
-    w = np.clip(
-        np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0]),
-        0.0,
-        None,
-    )
-    h = np.clip(
-        np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1]),
-        0.0,
-        None,
-    )
-    inter = w * h
-    area_a = np.clip(a[:, 2] - a[:, 0], 0.0, None) * np.clip(a[:, 3] - a[:, 1], 0.0, None)
-    g, r = truth.gt_cols, truth.ign_cols
-    ig = inter[:, g]
-    union = area_a[:, None] + truth.area[None, g] - ig
-    iou = np.where(union > 0, ig / np.maximum(union, 1e-300), 0.0)
-    ir = inter[:, r]
-    crowd = np.where(area_a[:, None] > 0, ir / np.maximum(area_a[:, None], 1e-300), 0.0)
-    return iou, crowd
-
-
-def _iou_match(iou: np.ndarray, crowd: np.ndarray, order: np.ndarray, threshold: float) -> Match:
-    """``match_boxes`` on a prepared IoU matrix and crowd overlap."""
-    n = iou.shape[0]
-    if iou.shape[1]:
-        gt_index, iou_out = greedy_best(iou, order, threshold)
-    else:
-        gt_index, iou_out = np.full(n, -1, np.int64), np.zeros(n)
-    ignored = np.zeros(n, bool)
-    left = np.flatnonzero(gt_index < 0)
-    if left.size and crowd.shape[1]:
-        ignored[left] = crowd[left].max(axis=1) >= threshold
-    return Match(tp=gt_index >= 0, gt_index=gt_index, iou=iou_out, ignored=ignored)

@@ -68,6 +68,9 @@ def _case(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     truth = rng.integers(0, 12, (p, 2)).astype(float) * 0.5 + [20.0, 0.0]
     near = truth[rng.integers(0, max(p, 1), n)] if p else np.zeros((n, 2)) + 20.0
     pred = near + rng.integers(-2, 3, (n, 2)) * 0.25
+    if seed % 3 == 0:  # off the grid: distances and overlaps in full precision
+        truth = truth + rng.normal(0.0, 0.3, truth.shape)
+        pred = pred + rng.normal(0.0, 0.4, pred.shape)
     scores = rng.integers(0, 4, n) / 4.0
     seen = rng.random(p) < 0.6
     return pred, scores, truth, seen
