@@ -27,9 +27,9 @@ _PRO_TABLE_MIN_DBM = -160.0
 _PRO_TABLE_MAX_DBM = 40.0
 _PRO_TABLE_STEP_DB = 0.05
 COLLISION_POWER_STEP_DB = 1.0
+"""The collision term is tabulated per transmit power rounded to this step."""
 COLLISION_CURVES_KEPT = 1024
 """Collision curves a model keeps by (reserved share, link power) before starting over."""
-"""The collision term is tabulated per transmit power rounded to this step."""
 RESERVED_SHARE_STEP = 0.005
 """The scheduled (CP) share of the channel is rounded to this step (one table per value)."""
 
