@@ -182,3 +182,17 @@ def test_cached_single_packet_decisions_equal_the_vectorised_ones():
                     int(seq[i] // 4), "v2", int(seq[i]), int(seq[i] % 5), d, p
                 )
                 assert (got or DELIVERED) == str(c) and got_pdr == float(q)
+
+
+def test_cached_decisions_follow_the_reserved_share():
+    """A link seen before a share change is decided at the new share (as ``decide_many``
+    and a fresh link decide it), not at the one its cache entry was made under."""
+    model = LinkModel()
+    link = LossyLink(InProcessBus(), "r", "ego", model, seed=1, n_transmitters=3)
+    _, pdr_before = link.decide(0, "v", 0, 0, 400.0, 23.0)
+    model.set_reserved_share(0.5)
+    _, pdr_after = link.decide(1, "v", 1, 0, 400.0, 23.0)
+    fresh = LossyLink(InProcessBus(), "r", "ego", model, seed=1, n_transmitters=3)
+    assert pdr_after == fresh.decide(1, "v", 1, 0, 400.0, 23.0)[1]
+    assert pdr_after == float(link.decide_many(1, "v", 1, 0, 400.0, 23.0)[1][0])
+    assert pdr_after < pdr_before

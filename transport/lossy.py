@@ -85,7 +85,9 @@ class LossyLink:
         self._seq = 0
         self._pending: dict[tuple[str, int], dict[int, bytes | None]] = {}
         self._lock = threading.Lock()
-        self._link_cache: dict[tuple[float, float], tuple[list[str], list[float], float]] = {}
+        self._link_cache: dict[
+            tuple[float, float, float], tuple[list[str], list[float], float]
+        ] = {}
         self.last_message_bytes = 0  # the encoded size of the last message ``send`` published
 
     @property
@@ -226,9 +228,10 @@ class LossyLink:
         """The fate of one packet: (cause or None if delivered, PDR of the link).
 
         The same as ``decide_many`` on one packet; the link's cause shares are cached per
-        (distance, power), since every packet of a message shares them.
+        (distance, power, the model's reserved share), since every packet of a message shares
+        them (the share changes between steps: ``LinkModel.set_reserved_share``).
         """
-        key = (float(distance_m), float(tx_power_dbm))
+        key = (float(distance_m), float(tx_power_dbm), getattr(self.model, "reserved_share", 0.0))
         link = self._link_cache.get(key)
         if link is None:
             errors = self.model.evaluate(
