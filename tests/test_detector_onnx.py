@@ -205,11 +205,17 @@ def test_numpy_decode_matches_torch(frames) -> None:
         assert np.allclose(a.scores, b.scores, rtol=0, atol=1e-6)
 
 
-def test_default_evaluation_seeds_are_60_held_out_and_never_tuned_on() -> None:
+def test_default_evaluation_seeds_are_160_held_out_and_never_tuned_on() -> None:
+    """The 160 seeds the model card and docs/DETECTOR.md report (the card's record names them)."""
+    import json
+
     from mavsim.app.commands.detector import DEFAULT_EVAL_SEEDS, parse_seeds
 
     seeds = parse_seeds(DEFAULT_EVAL_SEEDS)
-    assert len(seeds) >= 60
+    assert len(seeds) == 160
+    card = json.loads(WEIGHTS_PATH.with_name("tiny_centernet_eval.json").read_text())
+    assert card["eval_seeds"] == [seeds[0], seeds[-1]]
+    assert card["eval"]["clear"]["scenes"] == 160
     used = set(range(0, 12)) | set(range(100, 160))  # earlier evaluation / validation seeds
     assert not used & set(seeds)
     assert max(seeds) < TRAIN_SEED_BASE

@@ -423,9 +423,9 @@ class TinyCenterNetDetector(Detector):
         return kernel
 
     def _final(
-        self, boxes: list[np.ndarray], scores: list[np.ndarray], nms=nms_xyxy
+        self, boxes: list[np.ndarray], scores: list[np.ndarray], nms_fn=nms_xyxy
     ) -> list[Detections]:
-        """Refined boxes -> those at the threshold, through NMS again (``nms``), per image."""
+        """Refined boxes -> those at the threshold, through NMS again (``nms_fn``), per image."""
         results = []
         for b, s in zip(boxes, scores, strict=True):
             # decoded down to the candidate cut: drop what is still under the threshold (a
@@ -433,7 +433,7 @@ class TinyCenterNetDetector(Detector):
             keep = s >= self.score_threshold
             b, s = b[keep], s[keep]
             # NMS again: refined boxes of one pedestrian now overlap, rescored in a new order
-            kept = nms(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
+            kept = nms_fn(b, s, self.nms_iou) if len(s) else np.zeros(0, np.int64)
             results.append(Detections(b[kept], s[kept], np.zeros(kept.size, np.int64)))
         return results
 

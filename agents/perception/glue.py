@@ -132,11 +132,16 @@ def crop_windows(images: np.ndarray, image_index: np.ndarray, win: np.ndarray) -
 
     n = int(win.shape[0])
     out = np.empty((n, 3, CROP_ROWS, CROP_COLS), np.float32)
+    index = np.ascontiguousarray(image_index, np.int64)
+    win = np.ascontiguousarray(win, np.float32)
+    # the compiled loop reads pixels unchecked: refuse what would take it out of the images
+    if n and not (np.isfinite(win).all() and index.min() >= 0 and index.max() < len(images)):
+        raise ValueError("crop windows must be finite and name images of the batch")
     if n:
         crop_windows_into(
             np.ascontiguousarray(images, np.uint8),
-            np.ascontiguousarray(image_index, np.int64),
-            np.ascontiguousarray(win, np.float32),
+            index,
+            win,
             _SAMPLE_ROWS,
             _SAMPLE_COLS,
             out,

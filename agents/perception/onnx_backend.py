@@ -62,9 +62,12 @@ def graph_path(weights: str | os.PathLike[str], part: str) -> Path:
     digest = weights_digest(weights)[:24]
     version = f"v{EXPORT_VERSION}"
     if part.endswith("_int8"):
+        import onnxruntime
+
         from agents.perception.quantize import INT8_VERSION
 
-        version += f"-q{INT8_VERSION}"
+        # the quantiser's version too: another ONNX Runtime may calibrate differently
+        version += f"-q{INT8_VERSION}-ort{onnxruntime.__version__}"
     return cache_dir() / f"{Path(weights).stem}-{digest}-{part}-opset{OPSET}-{version}.onnx"
 
 

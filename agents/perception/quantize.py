@@ -7,8 +7,10 @@ quantize_static``: QDQ format, weights signed 8-bit per output channel, activati
 ``CALIBRATION_SCENES`` training scenes (seeds from ``data.TRAIN_SEED_BASE``: never the held-out
 evaluation seeds), ``CALIBRATION_VIEWS`` views each, fog cycling through ``CALIBRATION_FOGS``;
 the refiner is calibrated on the windows the float32 detector cuts around its own candidates in
-those frames (both passes), each with its blur feature. The result depends only on the weights
-and these constants (``onnx_backend`` caches it by the weights' SHA-256 and ``INT8_VERSION``).
+those frames (both passes), each with its blur feature. The result depends on the weights, these
+constants, the renderer (which draws the calibration frames) and the ONNX Runtime version;
+``onnx_backend`` caches it by the weights' SHA-256, ``INT8_VERSION`` and that version, so a
+change to the renderer's pixels must bump ``INT8_VERSION``.
 """
 
 from __future__ import annotations

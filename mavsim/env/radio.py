@@ -224,14 +224,18 @@ class Radio:
             self._round += 1
         for receiver in {r for _, r, _ in due}:  # held messages first: they were sent earlier
             inbox[receiver] = [m for _, r, m in due if r == receiver] + inbox[receiver]
-        causes: dict[tuple[str, str, int], str] = {}
+        first: dict[tuple[str, str, int], tuple[int, str]] = {}  # lowest lost packet, cause
         lost: dict[tuple[str, str, int], Counter[str]] = {}
         for a in self.agents:
             drops = self.links[a].drops
             for d in drops[self._drop_marks[a] :]:
-                causes.setdefault((a, d.sender, d.seq), d.cause)
-                lost.setdefault((a, d.sender, d.seq), Counter())[d.cause] += 1
+                key = (a, d.sender, d.seq)
+                # the first packet by index, not by arrival (a bus may reorder them)
+                if key not in first or d.packet_index < first[key][0]:
+                    first[key] = (d.packet_index, d.cause)
+                lost.setdefault(key, Counter())[d.cause] += 1
             self._drop_marks[a] = len(drops)
+        causes = {key: cause for key, (_, cause) in first.items()}
         fates = []
         for m in self._sent:
             for r in m.receivers:
