@@ -19,7 +19,7 @@ from mavsim.app.reproduce import reproduce_command
 from mavsim.app.reproduce.aggregate import allocation_tables, selection_tables, table1
 from mavsim.app.reproduce.command import run_reproduction
 from mavsim.app.reproduce.plan import QUICK, TABLE1_OVERRIDES, TABLE2_POLICIES, build_plan
-from mavsim.app.reproduce.stats import mean_ci, paired_diff_ci
+from mavsim.app.reproduce.stats import mean_ci, median_bootstrap, paired_diff_ci
 from mavsim.app.reproduce.tasks import run_task
 from mavsim.errors import UserError
 
@@ -43,6 +43,50 @@ def test_mean_ci_is_student_t():
     assert mean_ci([5.0])["ci95"] is None and mean_ci([])["mean"] is None
     d = paired_diff_ci([3.0, 5.0, None], [1.0, 2.0, 0.0])
     assert d["n"] == 2 and d["mean"] == pytest.approx(2.5)
+
+
+def test_median_bootstrap_is_seeded_robust_and_covers_the_median():
+    heavy = [1.0, 1.1, 0.9, 1.2, 1.05, 0.95, 1e6, 2e7, None, math.inf]  # two huge draws
+    a = median_bootstrap(heavy, np.random.default_rng(5))
+    b = median_bootstrap(heavy, np.random.default_rng(5))
+    assert a == b  # the caller's generator decides every resample
+    assert a["n"] == 8 and a["n_nonfinite"] == 1
+    assert a["median"] == pytest.approx(1.075)
+    assert a["lo"] <= a["median"] <= a["hi"] and a["lo"] >= 0.9
+    assert mean_ci(heavy)["mean"] > 1e6  # what the mean makes of the same draws
+    other = median_bootstrap(heavy, np.random.default_rng(6))
+    assert other["median"] == a["median"]
+    assert median_bootstrap([2.0], np.random.default_rng(0))["lo"] is None
+    assert median_bootstrap([], np.random.default_rng(0))["median"] is None
+
+
+def test_allocation_tables_give_energy_medians_under_both_models():
+    plan = build_plan(quick=True)
+    results = [
+        run_task(
+            {
+                "kind": "allocation",
+                "seed": s,
+                "combination": comb,
+                "w_T": [10, 50],
+                "P_T_mw": [100.0],
+                "M": [2, 6],
+            }
+        )
+        for s in range(4)
+        for comb in ("paper", "independent")
+    ]
+    t = allocation_tables(results)
+    again = allocation_tables(results)
+    assert plan.allocation_m and set(t) == {"paper", "independent"}
+    for comb in t:
+        for s in ("paper", "uniform", "random"):
+            cell = t[comb]["M"][s]
+            assert cell["energy_j_median"] == again[comb]["M"][s]["energy_j_median"]
+            for m, e in zip(cell["energy_j_median"], cell["energy_j"], strict=True):
+                assert m["n"] + m["n_nonfinite"] == 4 and m["lo"] <= m["median"] <= m["hi"]
+                assert e["n"] == m["n"]
+            assert len(cell["bits_per_joule_median"]) == 2
 
 
 def test_claim_a_helpers_beat_ego_alone_on_f1_in_fog():
@@ -203,6 +247,13 @@ def test_tiny_reproduction_writes_every_output(tmp_path):
     assert "oracle - anti-oracle" in t2["comparisons"]
     assert "p_holm" in t2["comparisons"]["oracle - anti-oracle"]
     assert tables["meta"]["ci_method"].startswith("Student t")
+    assert tables["meta"]["bootstrap_method"].startswith("median, 95 % percentile bootstrap")
+    for comb in ("paper", "independent"):
+        med = tables["allocation"][comb]["M"]["paper"]["energy_j_median"]
+        assert all(b["n"] + b["n_nonfinite"] == 2 for b in med)
+    t2_csv = (tmp_path / "table2.csv").read_text()
+    assert "helpers_delivering" in t2_csv and "granted_delivery" in t2_csv
+    assert "median [95 % bootstrap]" in (tmp_path / "report.md").read_text()
     pdr = tables["pdr"]["monte_carlo"]["pdr"]
     assert all(0.0 <= b["mean"] <= 1.0 for b in pdr)
     assert np.all(np.diff(tables["pdr"]["analytic"]["pdr"]) <= 1e-12)  # PDR falls with distance

@@ -8,7 +8,13 @@ from typing import Any
 import numpy as np
 
 from mavsim.app.reproduce.plan import OBJECTIVE_POLICIES, TABLE2_POLICIES
-from mavsim.app.reproduce.stats import holm, mean_ci, paired_diff_ci, paired_test
+from mavsim.app.reproduce.stats import (
+    holm,
+    mean_ci,
+    median_bootstrap,
+    paired_diff_ci,
+    paired_test,
+)
 from mavsim.app.reproduce.tasks import ALLOCATION_SOLVERS, SELECTION_METHODS
 
 METRICS = ("iou", "recall", "f1", "precision", "ap", "iou_over_truth", "best_iou")
@@ -224,10 +230,26 @@ def solver_table(results: list[dict[str, Any]]) -> dict[str, Any]:
     return {"seeds": len(rs), "rows": rows, "certified": [r["certified"] for r in rs]}
 
 
+BOOTSTRAP_SEED = 28
+"""Root of the bootstrap streams: ``SeedSequence([BOOTSTRAP_SEED, combination, sweep, solver,
+metric, point])`` (indices), so each table cell resamples the same way whatever else runs."""
+HEAVY_TAILED = ("energy_j", "bits_per_joule")
+"""Allocation metrics summarised by their median and bootstrap interval as well (an unreachable
+helper at minimum power makes E = P T / (1 - delta_Er) enormous on some draws)."""
+COMBINATIONS = ("paper", "independent")
+SWEEPS = ("w_T", "P_T_mw", "M")
+
+
+def _boot_rng(*keys: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([BOOTSTRAP_SEED, *keys]))
+
+
 def allocation_tables(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Throughput, energy and throughput per energy per sweep, solver and x, over seeds."""
+    """Throughput, energy and throughput per energy per sweep, solver and x, over seeds:
+    mean ± t-interval, and for the heavy-tailed ones (``HEAVY_TAILED``) also ``<key>_median``
+    (median, 95 % percentile bootstrap)."""
     out: dict[str, Any] = {}
-    for comb in ("paper", "independent"):
+    for ci, comb in enumerate(COMBINATIONS):
         rs = [
             r["result"]
             for r in results
@@ -236,25 +258,27 @@ def allocation_tables(results: list[dict[str, Any]]) -> dict[str, Any]:
         if not rs:
             continue
         c: dict[str, Any] = {"seeds": len(rs)}
-        for sweep in ("w_T", "P_T_mw", "M"):
+        for wi, sweep in enumerate(SWEEPS):
             xs = rs[0][sweep]["values"]
             sw: dict[str, Any] = {"values": xs}
-            for s in ALLOCATION_SOLVERS:
+            for si, s in enumerate(ALLOCATION_SOLVERS):
                 thr = [[r[sweep][s]["throughput"][j] for r in rs] for j in range(len(xs))]
                 en = [[r[sweep][s]["energy"][j] for r in rs] for j in range(len(xs))]
-                sw[s] = {
-                    "throughput_bps": [mean_ci(v) for v in thr],
-                    "energy_j": [mean_ci(v) for v in en],
-                    "bits_per_joule": [
-                        mean_ci(
-                            [
-                                t / e if e > 0 and math.isfinite(e) else None
-                                for t, e in zip(tv, ev, strict=True)
-                            ]
-                        )
-                        for tv, ev in zip(thr, en, strict=True)
-                    ],
-                }
+                bpj = [
+                    [
+                        t / e if e > 0 and math.isfinite(e) else None
+                        for t, e in zip(tv, ev, strict=True)
+                    ]
+                    for tv, ev in zip(thr, en, strict=True)
+                ]
+                data = {"throughput_bps": thr, "energy_j": en, "bits_per_joule": bpj}
+                cell: dict[str, Any] = {k: [mean_ci(v) for v in d] for k, d in data.items()}
+                for mi, key in enumerate(HEAVY_TAILED):
+                    cell[f"{key}_median"] = [
+                        median_bootstrap(v, _boot_rng(ci, wi, si, mi, j))
+                        for j, v in enumerate(data[key])
+                    ]
+                sw[s] = cell
             c[sweep] = sw
         out[comb] = c
     return out

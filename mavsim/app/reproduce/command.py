@@ -33,9 +33,12 @@ def _csv_rows(tables: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
             "row": row,
             "column": col,
             "metric": metric,
-            "mean": b["mean"],
-            "ci95": b["ci95"],
+            "mean": b.get("mean"),
+            "ci95": b.get("ci95"),
             "n": b["n"],
+            "median": b.get("median"),
+            "lo": b.get("lo"),
+            "hi": b.get("hi"),
         }
 
     out: dict[str, list[dict[str, Any]]] = {}
@@ -50,6 +53,8 @@ def _csv_rows(tables: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
             rows += [rec(name, p, "", m, b) for m, b in ms.items()]
             rows.append(rec(name, p, "", "pdr", t["pdr"][p]))
             rows.append(rec(name, p, "", "f1_gain_vs_ego", t["f1_gain_vs_ego"][p]))
+            rows.append(rec(name, p, "", "helpers_delivering", t["helpers_delivering"][p]))
+            rows.append(rec(name, p, "", "granted_delivery", t["granted_delivery"][p]))
         out[name] = rows
     sel = tables["selection"]
     out["selection"] = [
@@ -74,7 +79,14 @@ def _csv_rows(tables: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
         for comb, c in tables["allocation"].items()
         for sweep in ("w_T", "P_T_mw", "M")
         for s in ("paper", "uniform", "random")
-        for key in ("throughput_bps", "energy_j", "bits_per_joule")
+        for key in (
+            "throughput_bps",
+            "energy_j",
+            "bits_per_joule",
+            "energy_j_median",
+            "bits_per_joule_median",
+        )
+        if key in c[sweep][s]
         for j, x in enumerate(c[sweep]["values"])
     ]
     pdr = tables["pdr"]
@@ -94,7 +106,8 @@ def write_tables(tables: dict[str, Any], out: Path) -> list[Path]:
     for name, rows in _csv_rows(tables).items():
         p = out / f"{name}.csv"
         with p.open("w", newline="") as fh:
-            w = csv.DictWriter(fh, ["table", "row", "column", "metric", "mean", "ci95", "n"])
+            cols = ["table", "row", "column", "metric", "mean", "ci95", "n", "median", "lo", "hi"]
+            w = csv.DictWriter(fh, cols)
             w.writeheader()
             w.writerows(rows)
         paths.append(p)
@@ -113,12 +126,13 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
         meta: the run's metadata (plan, wall_s, workers).
         full: False stops after the episode tables (Table 1, Table 2, objectives).
     """
-    from mavsim.app.reproduce.stats import CI_METHOD, fmt_ci
+    from mavsim.app.reproduce.stats import BOOTSTRAP_METHOD, CI_METHOD, fmt_ci, fmt_median
 
     lines = [
         f"# mavsim reproduce ({meta['plan']})",
         "",
-        f"{CI_METHOD}; wall {meta['wall_s']:.0f} s on {meta['workers']} workers.",
+        f"{CI_METHOD}; allocation energies also as {BOOTSTRAP_METHOD}; "
+        f"wall {meta['wall_s']:.0f} s on {meta['workers']} workers.",
         "",
         "| Table 1 | IoU (TP) | IoU over truths | best IoU (IoU_s) | recall | F1 | "
         "paper IoU / recall / F1 |",
@@ -234,7 +248,19 @@ def report_markdown(tables: dict[str, Any], meta: dict[str, Any], full: bool = T
                         "ci95": None if b["ci95"] is None else b["ci95"] * scale,
                     }
                     cells.append(fmt_ci(sb, ".4g"))
-                lines.append(f"| {s} | " + " | ".join(cells) + " |")
+                lines.append(f"| {s} (mean ± t) | " + " | ".join(cells) + " |")
+                if f"{key}_median" in c[sweep][s]:
+                    cells = [
+                        fmt_median(
+                            {
+                                k: None if m[k] is None else m[k] * scale
+                                for k in ("median", "lo", "hi")
+                            },
+                            ".4g",
+                        )
+                        for m in c[sweep][s][f"{key}_median"]
+                    ]
+                    lines.append(f"| {s} (median [95 % bootstrap]) | " + " | ".join(cells) + " |")
     pdr = tables["pdr"]
     if pdr:
         d = pdr["distance_m"]
@@ -269,7 +295,7 @@ def run_reproduction(
     from mavsim.app.reproduce.aggregate import build_tables
     from mavsim.app.reproduce.plan import run_tasks as _run_tasks
     from mavsim.app.reproduce.plan import tasks_for
-    from mavsim.app.reproduce.stats import CI_METHOD
+    from mavsim.app.reproduce.stats import BOOTSTRAP_METHOD, CI_METHOD
 
     console = console or Console(stderr=True)
     tasks = tasks_for(plan)
@@ -306,6 +332,7 @@ def run_reproduction(
         "wall_s": wall,
         "task_cpu_s_by_kind": {k: round(v, 1) for k, v in sorted(wall_by_kind.items())},
         "ci_method": CI_METHOD,
+        "bootstrap_method": BOOTSTRAP_METHOD,
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
     }
     tables["meta"] = meta

@@ -67,13 +67,29 @@ def fig_table1(t: dict[str, Any], out: Path) -> Path:
 
 
 def fig_table2(t: dict[str, Any], out: Path, name: str = "table2", scene: str = "default") -> Path:
-    """Table 2 as bars (cooperative metrics per selection policy)."""
-    fig, ax = plt.subplots(figsize=(8, 3.6))
+    """Table 2 as bars (cooperative metrics per selection policy), with what reached the ego:
+    helpers that delivered anything (of the M selected) and the share of granted helper-steps
+    whose message arrived whole (the 0.9 target dashed)."""
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), gridspec_kw={"width_ratios": [2.4, 1, 1]})
     groups = {"ego alone": t["ego_only"], **t["policies"]}
-    _bars(ax, list(groups), groups, t.get("paper"))
-    ax.set_title(
+    _bars(axes[0], list(groups), groups, t.get("paper"))
+    axes[0].set_title(
         f"Table 2 analog ({scene} scene): BEV, C-V2X errors, {len(t['seeds'])} seeds", fontsize=9
     )
+    policies = list(t["policies"])
+    x = np.arange(len(policies))
+    for ax, key, label in (
+        (axes[1], "helpers_delivering", "helpers delivering (count)"),
+        (axes[2], "granted_delivery", "granted helper-steps delivered whole"),
+    ):
+        block = t.get(key, {})
+        mean, ci = _mc([block.get(p, {"mean": None, "ci95": None}) for p in policies])
+        ax.bar(x, mean, 0.6, yerr=ci, capsize=2, color="C2")
+        ax.set_xticks(x, policies, rotation=30, fontsize=7)
+        ax.set_title(label + ", mean ± 95 % t", fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    axes[2].set_ylim(0, 1.05)
+    axes[2].axhline(0.9, color="k", ls="--", lw=1)
     return _save(fig, out, name)
 
 
@@ -157,12 +173,23 @@ def fig_snapshot(t: dict[str, Any], out: Path) -> Path:
     return _save(fig, out, "snapshot")
 
 
+def _median_bars(blocks: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """Medians and their asymmetric (lower, upper) bootstrap whiskers (0 where unknown)."""
+    med = np.array([np.nan if b["median"] is None else b["median"] for b in blocks], float)
+    lo = np.array([np.nan if b["lo"] is None else b["lo"] for b in blocks], float)
+    hi = np.array([np.nan if b["hi"] is None else b["hi"] for b in blocks], float)
+    err = np.stack([np.nan_to_num(med - lo), np.nan_to_num(hi - med)])
+    return med, np.maximum(err, 0.0)
+
+
 def fig_allocation(t: dict[str, Any], out: Path, comb: str) -> Path:
-    """Throughput vs w_T, vs P_T, vs M; energy and bits per joule vs M. The energy is the
-    paper's E = P T / (1 - delta_Er) summed over the helpers: the expected energy to deliver one
-    packet from each (``energy_j`` in the tables, in J; plotted in mJ)."""
+    """Throughput vs w_T, vs P_T, vs M (mean ± 95 % t); energy and bits per joule vs M as
+    medians with 95 % percentile-bootstrap intervals (heavy-tailed: an unreachable helper at
+    minimum power makes the energy enormous on some draws), the means dotted beside them. The
+    energy is the paper's E = P T / (1 - delta_Er) summed over the helpers: the expected
+    energy to deliver one packet from each (``energy_j`` in the tables, in J; in mJ here)."""
     c = t[comb]
-    fig, axes = plt.subplots(1, 5, figsize=(18, 3.4))
+    fig, axes = plt.subplots(1, 5, figsize=(18, 3.6))
     panels = (
         ("w_T", "throughput_bps", "total RBs w_T", "throughput (Mbit/s)", 1e-6),
         ("P_T_mw", "throughput_bps", "total power P_T (mW)", "throughput (Mbit/s)", 1e-6),
@@ -171,19 +198,38 @@ def fig_allocation(t: dict[str, Any], out: Path, comb: str) -> Path:
         ("M", "bits_per_joule", "number of vehicles M", "throughput / energy (bit/J)", 1.0),
     )
     for ax, (sweep, key, xl, yl, scale) in zip(axes, panels, strict=True):
-        xs = c[sweep]["values"]
+        xs = np.asarray(c[sweep]["values"], float)
         for s in ALLOCATION_SOLVERS:
             color, marker = ALLOC_STYLE[s]
-            mean, ci = _mc(c[sweep][s][key])
-            ax.errorbar(xs, scale * mean, yerr=scale * ci, color=color, marker=marker, label=s)
+            cell = c[sweep][s]
+            if f"{key}_median" in cell:
+                med, err = _median_bars(cell[f"{key}_median"])
+                ax.errorbar(
+                    xs,
+                    scale * med,
+                    yerr=scale * err,
+                    color=color,
+                    marker=marker,
+                    capsize=2,
+                    label=f"{s} (median)",
+                )
+                mean, _ = _mc(cell[key])
+                ax.plot(xs, scale * mean, color=color, ls=":", lw=1, label=f"{s} (mean)")
+            else:
+                mean, ci = _mc(cell[key])
+                ax.errorbar(xs, scale * mean, yerr=scale * ci, color=color, marker=marker, label=s)
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
         ax.grid(alpha=0.3)
         if key != "throughput_bps":
             ax.set_yscale("log")
+            ax.set_title("median, 95 % bootstrap; dotted: mean", fontsize=8)
+        else:
+            ax.set_title("mean ± 95 % t", fontsize=8)
         if sweep == "P_T_mw":
             ax.set_xscale("log")
     axes[0].legend(fontsize=7)
+    axes[3].legend(fontsize=6, ncol=2)
     fig.suptitle(f"Allocation ({comb} error combination), {c['seeds']} helper draws")
     return _save(fig, out, f"allocation_{comb}")
 

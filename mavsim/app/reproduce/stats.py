@@ -1,4 +1,5 @@
-"""Mean and 95 % confidence interval over seeds (Student t), and paired differences."""
+"""Mean and 95 % confidence interval over seeds (Student t), paired differences, and the
+median with a seeded percentile bootstrap interval for heavy-tailed data."""
 
 from __future__ import annotations
 
@@ -11,6 +12,11 @@ from scipy import stats
 
 CONFIDENCE = 0.95
 CI_METHOD = "Student t, 95 %, over seeds (n - 1 degrees of freedom)"
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_METHOD = (
+    f"median, 95 % percentile bootstrap ({BOOTSTRAP_RESAMPLES} resamples of the seeds, "
+    "np.random.Generator seeded per table cell)"
+)
 
 
 def mean_ci(values: Iterable[float | None]) -> dict[str, Any]:
@@ -81,3 +87,42 @@ def holm(pvalues: dict[str, float | None]) -> dict[str, float | None]:
         running = max(running, min(1.0, p * (m - i)))
         out[k] = running
     return out
+
+
+def median_bootstrap(
+    values: Iterable[float | None],
+    rng: np.random.Generator,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+) -> dict[str, Any]:
+    """Median and its 95 % percentile-bootstrap interval over the finite values.
+
+    Args:
+        values: one number per seed (None, NaN and infinities are skipped and counted).
+        rng: the caller's seeded generator (the resampling draws only from it).
+        resamples: bootstrap resamples.
+
+    Returns:
+        ``{"median", "lo", "hi", "n", "n_nonfinite"}``; ``lo`` and ``hi`` are None with fewer
+        than two values, every statistic None with none.
+    """
+    raw = [v for v in values if v is not None]
+    x = np.array([float(v) for v in raw if math.isfinite(float(v))])
+    n, bad = int(x.size), len(raw) - int(x.size)
+    if n == 0:
+        return {"median": None, "lo": None, "hi": None, "n": 0, "n_nonfinite": bad}
+    med = float(np.median(x))
+    if n < 2:
+        return {"median": med, "lo": None, "hi": None, "n": n, "n_nonfinite": bad}
+    meds = np.median(x[rng.integers(0, n, size=(resamples, n))], axis=1)
+    lo, hi = np.percentile(meds, [50 * (1 - CONFIDENCE), 50 * (1 + CONFIDENCE)])
+    return {"median": med, "lo": float(lo), "hi": float(hi), "n": n, "n_nonfinite": bad}
+
+
+def fmt_median(block: dict[str, Any], spec: str = ".3g") -> str:
+    """``0.412 [0.380, 0.470]`` (or ``0.412`` with one value, ``-`` with none)."""
+    if block.get("median") is None:
+        return "-"
+    if block.get("lo") is None:
+        return format(block["median"], spec)
+    med, lo, hi = (format(block[k], spec) for k in ("median", "lo", "hi"))
+    return f"{med} [{lo}, {hi}]"
