@@ -88,6 +88,7 @@ def fig_table2(t: dict[str, Any], out: Path, name: str = "table2", scene: str = 
         ax.set_xticks(x, policies, rotation=30, fontsize=7)
         ax.set_title(label + ", mean ± 95 % t", fontsize=8)
         ax.grid(alpha=0.3, axis="y")
+    axes[1].set_ylim(bottom=0)  # a count: a t whisker below 0 is cut there
     axes[2].set_ylim(0, 1.05)
     axes[2].axhline(0.9, color="k", ls="--", lw=1)
     return _save(fig, out, name)
