@@ -279,3 +279,28 @@ def test_fused_detection_outside_the_image_is_logged_without_its_box(tmp_path: P
         _static(rec, AGENTS)
         rec.log_step(partial)
     assert read_recording(tmp_path / "nan.rrd").steps == 1
+
+
+def test_a_failed_frame_encode_still_closes_the_file(tmp_path: Path, monkeypatch) -> None:
+    """A JPEG encode that fails on the worker surfaces at close, and the file is still closed
+    (footer written, pool shut down) with the steps flushed before it readable."""
+    from mavsim.recorder import read_recording
+    from mavsim.recorder import recorder as recorder_module
+
+    records = _records()
+    path = tmp_path / "broken.rrd"
+    rec = Recorder(path, recording_id="broken", buffer_steps=2)
+    _static(rec, AGENTS)
+    for r in records[:2]:
+        rec.log_step(r)  # flushed: buffer_steps = 2
+
+    def fail(agent: str, image: np.ndarray, params: list[int]) -> bytes:
+        raise RuntimeError(f"JPEG encoding failed for {agent}'s frame")
+
+    monkeypatch.setattr(recorder_module, "_jpeg_bytes", fail)
+    rec.log_step(records[2])
+    with pytest.raises(RuntimeError, match="JPEG encoding failed"):
+        rec.close()
+    assert rec._stream is None and rec._jpeg_pool is None
+    rec.close()  # a second close is a no-op
+    assert read_recording(path).steps >= 2

@@ -567,13 +567,16 @@ class Recorder:
         stream = self._stream
         if stream is None:
             return
-        self.flush()
-        self._stream = None
-        stream.flush()
-        stream.disconnect()
-        if self._jpeg_pool is not None:
-            self._jpeg_pool.shutdown()
-            self._jpeg_pool = None
+        try:
+            self.flush()  # may raise: a frame's JPEG encode failed, or Ctrl-C while waiting
+        finally:
+            # the footer and the pool whatever happened above: the steps flushed stay readable
+            self._stream = None
+            stream.flush()
+            stream.disconnect()
+            if self._jpeg_pool is not None:
+                self._jpeg_pool.shutdown(cancel_futures=True)
+                self._jpeg_pool = None
 
     def __enter__(self) -> Recorder:
         return self
