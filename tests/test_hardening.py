@@ -283,3 +283,14 @@ def test_the_scene_layer_power_conversion_is_transport_units():
 
     for p in (-30.0, 0.0, 23.0, 33.0):
         assert _dbm_to_mw(p) == pytest.approx(float(dbm_to_mw(p)), rel=1e-15)
+
+
+def test_a_stop_before_the_first_step_gives_a_valid_empty_summary():
+    """A signal during start-up (before step 0) ends the episode with 0 steps played: the
+    summary is still strict JSON (rates over no time are null, not a division by zero)."""
+    from mavsim.app.runner import run_scene
+
+    result = run_scene(load_scene("foggy_highway"), record_path=None, should_stop=lambda: True)
+    s = result.summary
+    assert s["steps"] == 0 and s["throughput_bps"] is None
+    json.dumps(s, allow_nan=False)

@@ -231,7 +231,8 @@ def run_command(
         )
         Console().print(
             f"packet delivery ratio {s['packet_delivery_ratio']}, throughput "
-            f"{s['throughput_bps']} bit/s, helper energy {s['energy_j']} J, "
+            f"{'-' if s['throughput_bps'] is None else s['throughput_bps']} bit/s, helper "
+            f"energy {s['energy_j']} J, "
             f"helpers used {', '.join(s['helpers_used']) or 'none'}"
         )
         if s["lost_agents"]:

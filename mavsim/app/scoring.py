@@ -472,7 +472,8 @@ class EpisodeScore:
             "message_delivery_ratio": _r(self.fates_ok / self.fates_total)
             if self.fates_total
             else None,
-            "throughput_bps": _r(self.data_bytes * 8 / duration_s, 1),
+            # None when no step was played (a signal before step 0)
+            "throughput_bps": _r(self.data_bytes * 8 / duration_s, 1) if duration_s else None,
             "energy_j": _r(self.energy_j, 6),
             "granted_delivery": {
                 "helper_steps": self.granted_steps,
