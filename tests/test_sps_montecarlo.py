@@ -36,6 +36,13 @@ PUBLISHED_SIMULATION_PDR = {
 }
 
 
+# msepulcre/C-V2X simulations/4subchannels/20dBm/FALLOS_LOS_D2D_*vehpkm_16Alg_0.1s_1520bit.fig:
+# 1 - (half duplex + sensing + propagation + collision), as CV2XMode4.m computes it.
+PUBLISHED_SIMULATION_PDR_20DBM = {
+    0.1: (0.980, 0.968, 0.916, 0.715, 0.331),
+    0.2: (0.945, 0.906, 0.784, 0.558, 0.247),
+    0.3: (0.924, 0.844, 0.673, 0.451, 0.197),
+}
 RING_M = 5000.0
 PUBLISHED_BIN_M = 25.0
 # Points where the Monte Carlo does not reach the published simulation within 0.03, with the
@@ -43,9 +50,11 @@ PUBLISHED_BIN_M = 25.0
 DOCUMENTED_TOLERANCE = {(0.3, 500): 0.045}
 
 
-def published_gap(beta: float, periods: int, seeds: int) -> tuple[np.ndarray, np.ndarray]:
+def published_gap(
+    beta: float, periods: int, seeds: int, tx_power_dbm: float = 23.0
+) -> tuple[np.ndarray, np.ndarray]:
     """MC PDR minus the published simulation's at 100..500 m, and the MC's standard error."""
-    params = Cv2xParams(tx_power_dbm=23.0, density_per_m=beta)
+    params = Cv2xParams(tx_power_dbm=tx_power_dbm, density_per_m=beta)
     cfg = SpsConfig(
         n_vehicles=round(RING_M * beta),
         periods=periods,
@@ -56,7 +65,8 @@ def published_gap(beta: float, periods: int, seeds: int) -> tuple[np.ndarray, np
     rngs = [np.random.default_rng(np.random.SeedSequence([28, k])) for k in range(seeds)]
     res = simulate_sps_seeds(params, cfg, rngs)
     idx = [res.at(d) for d in DISTANCES_M]
-    gap = res.pdr[idx] - np.array(PUBLISHED_SIMULATION_PDR[beta])
+    published = PUBLISHED_SIMULATION_PDR if tx_power_dbm == 23.0 else PUBLISHED_SIMULATION_PDR_20DBM
+    gap = res.pdr[idx] - np.array(published[beta])
     return gap, res.pdr_standard_error[idx]
 
 
@@ -172,3 +182,13 @@ def test_matches_published_simulation_exhaustive(beta):
     assert np.all(se <= 0.003), se  # the Monte Carlo's own error is << 0.01
     for d, g in zip(DISTANCES_M, gap, strict=True):
         assert abs(g) <= DOCUMENTED_TOLERANCE.get((beta, d), 0.03), (beta, d, g, gap)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("MAVSIM_SLOW"), reason="exhaustive: MAVSIM_SLOW=1 runs it")
+@pytest.mark.parametrize("beta", [0.1, 0.2, 0.3])
+def test_matches_published_simulation_at_20_dbm(beta):
+    """Another power, 4 seeds x 100 periods: 0.03 at every point (docs/TRANSPORT.md)."""
+    gap, se = published_gap(beta, periods=100, seeds=4, tx_power_dbm=20.0)
+    assert np.all(se <= 0.003), se
+    assert np.max(np.abs(gap)) <= 0.03, gap
