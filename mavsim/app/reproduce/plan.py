@@ -91,7 +91,9 @@ class Plan:
     allocation_w_t: tuple[int, ...] = (10, 20, 30, 40, 50)
     allocation_p_t_mw: tuple[float, ...] = (10.0, 50.0, 100.0, 250.0, 500.0, 1000.0)
     allocation_m: tuple[int, ...] = (1, 2, 4, 6, 8, 10)
-    sps_n_vehicles: int = 100
+    # a 5 km ring at the default 0.1 veh/m: a 1 km ring (100 vehicles) is not converged (PDR
+    # 0.959 against 0.915 at 300 m; docs/TRANSPORT.md, `channel --montecarlo`'s minimum ring)
+    sps_n_vehicles: int = 500
     sps_max_distance_m: float = 500.0
     sps_tx_power_dbm: float = 23.0
 
