@@ -128,6 +128,22 @@ def test_backend_choice_is_checked() -> None:
         TinyCenterNetDetector(precision="bf16")
 
 
+def _random_windows(
+    rng: np.random.Generator, n: int, h: int, w: int, min_wh: tuple[float, float]
+) -> np.ndarray:
+    """(n, 4) float32 windows (centre x, centre y, width, height px) in and beyond an h x w
+    image: centres up to 10 px outside, widths from ``min_wh[0]`` to 40, heights to 80."""
+    return np.stack(
+        [
+            rng.uniform(-10, w + 10, n),
+            rng.uniform(-10, h + 10, n),
+            rng.uniform(min_wh[0], 40, n),
+            rng.uniform(min_wh[1], 80, n),
+        ],
+        1,
+    ).astype(np.float32)
+
+
 def test_numpy_crops_match_grid_sample(frames) -> None:
     from agents.perception.refine import crop_windows_batch
 
@@ -136,15 +152,7 @@ def test_numpy_crops_match_grid_sample(frames) -> None:
     n = 200
     image = np.sort(rng.integers(0, len(imgs), n))
     h, w = imgs.shape[1:3]
-    win = np.stack(
-        [
-            rng.uniform(-10, w + 10, n),
-            rng.uniform(-10, h + 10, n),
-            rng.uniform(3, 40, n),
-            rng.uniform(6, 80, n),
-        ],
-        1,
-    ).astype(np.float32)
+    win = _random_windows(rng, n, h, w, min_wh=(3, 6))
     got = glue.crop_windows(imgs, image, win)
     x = torch.from_numpy(glue.to_input(imgs))[:, :, :h, :w]
     want = crop_windows_batch(x, [win[image == i] for i in range(len(imgs))]).numpy()
@@ -166,15 +174,7 @@ def test_compiled_glue_matches_numpy_bit_for_bit(frames) -> None:
     n = 300
     image = rng.integers(0, len(imgs), n)
     h, w = imgs.shape[1:3]
-    win = np.stack(
-        [
-            rng.uniform(-10, w + 10, n),
-            rng.uniform(-10, h + 10, n),
-            rng.uniform(1, 40, n),
-            rng.uniform(2, 80, n),
-        ],
-        1,
-    ).astype(np.float32)
+    win = _random_windows(rng, n, h, w, min_wh=(1, 2))
     assert np.array_equal(
         glue.crop_windows(imgs, image, win), glue.crop_windows_numpy(imgs, image, win)
     )

@@ -417,6 +417,17 @@ def _blocks(w_floor, free, j):
 
 
 @njit(cache=True)
+def _ratio_terms(c, a, b, k):
+    """The numerator sum_i c_i a[i, k_i] and denominator sum_i b[i, k_i] at grid point k."""
+    num = 0.0
+    den = 0.0
+    for i in range(c.shape[0]):
+        num += c[i] * a[i, k[i]]
+        den += b[i, k[i]]
+    return num, den
+
+
+@njit(cache=True)
 def _solve_grid(pw, q, r_ch, w_floor, free, p_total, form, tol, max_nodes):
     """The grid problem. ``sum``: per vertex the separable knapsack (exact when the
     budget-free point fits). ``ee``: one Dinkelbach over every vertex at once, from every
@@ -517,12 +528,7 @@ def _solve_grid(pw, q, r_ch, w_floor, free, p_total, form, tol, max_nodes):
         bound = min(bound, eta + max(u, 0.0) / dmin)
         improved = False
         if f_j >= 0:
-            c = _blocks(w_floor, free, f_j)
-            num = 0.0
-            den = 0.0
-            for i in range(m):
-                num += c[i] * a[i, f_k[i]]
-                den += b[i, f_k[i]]
+            num, den = _ratio_terms(_blocks(w_floor, free, f_j), a, b, f_k)
             if num / den > eta:
                 improved = num / den > eta * (1.0 + 1e-15)
                 eta = num / den
@@ -571,12 +577,7 @@ def _cell_max(a, b, e, w_floor, free, wt, p_total, abs_tol):
             best = val
             best_j = j
             best_k = ks.copy()
-    c = _blocks(w_floor, free, best_j)
-    num = 0.0
-    den = 0.0
-    for i in range(m):
-        num += c[i] * a[i, best_k[i]]
-        den += b[i, best_k[i]]
+    num, den = _ratio_terms(_blocks(w_floor, free, best_j), a, b, best_k)
     return u, (num / den if den > 0.0 else 0.0)
 
 

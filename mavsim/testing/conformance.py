@@ -123,6 +123,13 @@ def _name(obj: Any) -> str:
     return getattr(obj, "__qualname__", None) or type(obj).__qualname__
 
 
+def _require_concrete(cls: type) -> None:
+    """Raise ``ConformanceError`` naming the methods an abstract class still lacks."""
+    if inspect.isabstract(cls):
+        missing = ", ".join(sorted(getattr(cls, "__abstractmethods__", ())))
+        raise ConformanceError(f"{_name(cls)} is abstract. Fix: implement {missing}")
+
+
 # ---- agent behaviours ------------------------------------------------------------------------
 class _Checked:
     """Wraps a behaviour: validates each call's output, watches the global RNG, times it."""
@@ -261,9 +268,7 @@ def check_agent_behaviour(
             f"{getattr(cls, '__name__', 'Mine')}(agents.behaviour.base.AgentBehaviour) "
             "implementing images_to_detect(obs, info) and act(obs, info, detections)"
         )
-    if inspect.isabstract(cls):
-        missing = ", ".join(sorted(getattr(cls, "__abstractmethods__", ())))
-        raise ConformanceError(f"{_name(cls)} is abstract. Fix: implement {missing}")
+    _require_concrete(cls)
     role = role or ("ego" if issubclass(cls, EgoAgent) else "helper")
     if role not in ("ego", "helper"):
         raise ConformanceError(f"role {role!r}: allowed ego, helper")
@@ -446,9 +451,7 @@ def check_detector(
                 f"{cls.__name__}(agents.perception.detector.Detector) implementing "
                 "_detect(batch) -> list[Detections]"
             )
-        if inspect.isabstract(cls):
-            missing = ", ".join(sorted(getattr(cls, "__abstractmethods__", ())))
-            raise ConformanceError(f"{_name(cls)} is abstract. Fix: implement {missing}")
+        _require_concrete(cls)
         try:
             det = cls()
         except Exception as exc:
