@@ -72,14 +72,38 @@ def eval_table(report: dict) -> str:
 
 def _without_history(info: dict) -> dict:
     out = {k: v for k, v in info.items() if k != "history"}
-    if isinstance(out.get("refiner"), dict):
-        out["refiner"] = {k: v for k, v in out["refiner"].items() if k != "history"}
+    for part in ("refiner", "slim"):
+        if isinstance(out.get(part), dict):
+            out[part] = {k: v for k, v in out[part].items() if k != "history"}
     return out
 
 
 def _fog_list(fogs: list | tuple) -> str:
     """A fog mix as the card prints it: "clear, clear, 400 m, ..."."""
     return ", ".join("clear" if f is None else f"{f:g} m" for f in fogs)
+
+
+def _slim_text(info: dict | None, teacher_steps: int) -> str:
+    """The card's slimming paragraph (empty for a network trained at its final widths)."""
+    if not info:
+        return ""
+    inner = "/".join(str(v) for v in info["inner"])
+    full = "/".join(str(v) for v in info["from_inner"])
+    refiner_note = (
+        " The box refiner below was trained on the full network's detections, before the"
+        " slimming (`mavsim train-detector` trains it on the slimmed network's)."
+        if info.get("refiner_on_full_network")
+        else ""
+    )
+    return f"""
+**Slimmed** (`agents/perception/slim.py`): the {teacher_steps}-step network's inner channels
+(stage 4's middle conv, stage 8's first two, the fusion conv) cut from {full} to {inner}, keeping
+those with the largest BatchNorm scale |gamma| (network slimming); then fine-tuned
+{info["steps_done"]} steps ({info["frames_seen"]} frames, scene stream of seed {info["data_seed"]})
+in {info["train_s"]} s, AdamW lr {info["lr"]} cosine, float32, on the loss above plus a
+distillation term from the full network (its heatmap's binary KL divergence per cell and L1 to
+its box maps weighted by its heatmap). The full network is not shipped.{refiner_note}
+"""
 
 
 def _refiner_text(info: dict | None) -> str:
@@ -253,7 +277,7 @@ AdamW, lr {cfg["lr"]} cosine, weight decay {cfg["weight_decay"]}, batch {cfg["ba
 {train_info["steps_done"]} steps ({train_info["frames_seen"]} frames) in {train_info["train_s"]} s
 on {cfg["threads"]} CPU thread(s), {precision}; CenterNet focal loss + {loss};
 {reg}. Seed {cfg["seed"]}.
-{refiner}
+{_slim_text(train_info.get("slim"), train_info["steps_done"])}{refiner}
 ## Evaluation
 Held-out seeds {eval_seeds[0]}..{eval_seeds[-1]}, {views} views each, per fog condition;
 inference in {inference} on {backend_text} (`mavsim eval-detector --backend onnx|torch

@@ -58,6 +58,7 @@ class TinyCenterNet(nn.Module):
         widths: tuple[int, int, int] = DEFAULT_WIDTHS,
         context: int = 0,
         fusion: str = "concat",
+        inner: tuple[int, int, int, int] | None = None,
     ) -> None:
         super().__init__()
         if fusion not in FUSIONS:
@@ -66,10 +67,20 @@ class TinyCenterNet(nn.Module):
         self.widths = tuple(widths)
         self.context = int(context)
         self.fusion = fusion
+        # the channels inside the blocks, where they differ from the stage's width (a slimmed
+        # network, ``slim.py``): stage 4's middle conv, stage 8's first two, the fusion conv
+        m4, m8a, m8b, fo = inner if inner is not None else (b, c, c, b)
+        self.inner = (int(m4), int(m8a), int(m8b), int(fo))
+        if min(self.inner) < 1:
+            raise ValueError(f"inner channel counts must be positive, got {inner}")
+        if fusion == "concat" and fo != b:
+            raise ValueError("a slimmed fusion conv (inner[3] != widths[1]) needs fusion 'add'")
         self.stage4 = nn.Sequential(
-            conv_bn_relu(3, a, 2), conv_bn_relu(a, b, 2), conv_bn_relu(b, b)
+            conv_bn_relu(3, a, 2), conv_bn_relu(a, m4, 2), conv_bn_relu(m4, b)
         )
-        self.stage8 = nn.Sequential(conv_bn_relu(b, c, 2), conv_bn_relu(c, c), conv_bn_relu(c, c))
+        self.stage8 = nn.Sequential(
+            conv_bn_relu(b, m8a, 2), conv_bn_relu(m8a, m8b), conv_bn_relu(m8b, c)
+        )
         if self.context:
             self.stage16 = nn.Sequential(
                 conv_bn_relu(c, self.context, 2), conv_bn_relu(self.context, self.context)
@@ -79,8 +90,8 @@ class TinyCenterNet(nn.Module):
             self.fuse = conv_bn_relu(b + c, b)
         else:  # "add": FPN-style, the stride-8 features projected to b channels and added
             self.lateral8 = nn.Conv2d(c, b, 1)
-            self.fuse = conv_bn_relu(b, b)
-        self.head = nn.Conv2d(b, 5, 1)
+            self.fuse = conv_bn_relu(b, fo)
+        self.head = nn.Conv2d(fo, 5, 1)
         nn.init.constant_(self.head.bias, 0.0)
         with torch.no_grad():
             self.head.bias[0] = -2.19  # prior p = 0.1 for the heatmap (CenterNet)
@@ -192,9 +203,22 @@ def load_weights(
     fusion = str(blob.get("fusion", "concat"))
     if fusion not in FUSIONS:
         raise WeightsError(f"{p}: unknown fusion {fusion!r} (allowed: {', '.join(FUSIONS)})")
-    model = TinyCenterNet(
-        tuple(int(w) for w in blob["widths"]), int(blob.get("context", 0)), fusion
-    )
+    inner = blob.get("inner")
+    if inner is not None and (
+        not isinstance(inner, list | tuple)
+        or len(inner) != 4
+        or not all(isinstance(v, int) and 0 < v <= 1024 for v in inner)
+    ):
+        raise WeightsError(f"{p}: 'inner' must be four channel counts in 1-1024, got {inner!r}")
+    try:
+        model = TinyCenterNet(
+            tuple(int(w) for w in blob["widths"]),
+            int(blob.get("context", 0)),
+            fusion,
+            None if inner is None else tuple(inner),
+        )
+    except ValueError as exc:
+        raise WeightsError(f"{p}: {exc}") from None
     _load_state(
         model,
         blob["state_dict"],
@@ -237,6 +261,9 @@ def save_model(
         "fusion": model.fusion,
         "state_dict": model.state_dict(),
     }
+    full = (model.widths[1], model.widths[2], model.widths[2], model.widths[1])
+    if model.inner != full:
+        blob["inner"] = list(model.inner)
     if refiner is not None:
         blob["refiner"] = {
             "width": refiner.width,

@@ -9,8 +9,15 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
-from agents.perception.centernet import STRIDE, TinyCenterNet, bf16_supported, to_tensor
+from agents.perception.centernet import (
+    STRIDE,
+    TinyCenterNet,
+    bf16_supported,
+    fuse_batchnorm,
+    to_tensor,
+)
 from agents.perception.data import (
     TRAIN_FOGS,
     LabelledFrame,
@@ -49,6 +56,13 @@ class TrainConfig:
     widths: tuple[int, int, int] = (16, 32, 64)
     context: int = 64
     fusion: str = "add"
+    # slimming after training (agents/perception/slim.py, ``train_slim``): the inner channels
+    # kept (stage 4's middle conv, stage 8's first two, the fusion conv; None: not slimmed),
+    # then a fine-tune distilled from the full network, ``slim_steps`` at peak lr ``slim_lr``
+    # on the frames of seed + 1's stream, in float32
+    slim_inner: tuple[int, int, int, int] | None = (24, 40, 40, 24)
+    slim_steps: int = 2000
+    slim_lr: float = 1e-3
     bf16: bool = True
     views_per_scene: int = 12
     shuffle_buffer: int = 384
@@ -71,6 +85,7 @@ PRESET_DENSE: dict[str, dict] = {
         "steps": 3000,
         "fp32_steps": None,  # 3000 fp32 steps fit the budget (1321 s on 2 cores)
         "fogs": REFINER_FOGS,
+        "slim_inner": None,
     },
 }
 PRESET_REFINER = {"accurate": True, "fast": False}  # whether the preset trains a box refiner
@@ -262,6 +277,19 @@ def loss_fn(out: torch.Tensor, tgt, cfg: TrainConfig) -> tuple[torch.Tensor, dic
     return total, parts
 
 
+def distill_loss(out: torch.Tensor, teacher: torch.Tensor, n_pos: float) -> torch.Tensor:
+    """Knowledge distillation from a teacher network's outputs (``finetune`` of a slimmed
+    network): the heatmap's binary KL divergence to the teacher's per cell, summed and divided
+    by the pedestrians in the batch (as the focal loss), plus L1 on the four box maps
+    weighted by the teacher's heatmap probability."""
+    pt = torch.sigmoid(teacher[:, 0]).clamp(1e-4, 1 - 1e-4)
+    ls = F.logsigmoid(out[:, 0])
+    ls_neg = F.logsigmoid(-out[:, 0])
+    kl = pt * (torch.log(pt) - ls) + (1 - pt) * (torch.log(1 - pt) - ls_neg)
+    reg = (pt[:, None] * (out[:, 1:5] - teacher[:, 1:5]).abs()).sum() / pt.sum().clamp(min=1.0)
+    return kl.sum() / max(1.0, n_pos) + reg
+
+
 def cosine_share(step: int, steps: int) -> float:
     """The share of the peak learning rate at ``step`` (1-based) of a cosine over ``steps``."""
     return 0.5 * (1 + math.cos(math.pi * (step - 1) / steps))
@@ -298,6 +326,58 @@ def train(
         return _train(cfg, steps, model, stream, use_bf16, on_step)
 
 
+def train_slim(
+    cfg: TrainConfig,
+    model: TinyCenterNet,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+    prefetch: bool = True,
+) -> tuple[TinyCenterNet, dict]:
+    """Slim a trained network to ``cfg.slim_inner`` (``slim.slim``) and fine-tune it for
+    ``cfg.slim_steps`` distilled from the full one (``finetune`` with the full network as the
+    teacher), on the frames of seed ``cfg.seed + 1``'s stream (frames the first stage did not
+    see in that order). Deterministic for a seed on a given machine and thread count."""
+    import copy
+    import dataclasses
+
+    from agents.perception.slim import slim
+
+    if cfg.slim_inner is None:
+        raise ValueError("train_slim needs cfg.slim_inner")
+    teacher = copy.deepcopy(model).eval()
+    student = slim(model, tuple(cfg.slim_inner)).train()
+    ft = dataclasses.replace(cfg, seed=cfg.seed + 1, lr=cfg.slim_lr, time_budget_s=float("inf"))
+    student, info = finetune(ft, student, cfg.slim_steps, on_step, prefetch, teacher)
+    keep = ("steps_done", "frames_seen", "train_s", "history")
+    return student, {
+        "inner": list(cfg.slim_inner),
+        "from_inner": list(teacher.inner),
+        "lr": cfg.slim_lr,
+        "data_seed": ft.seed,
+        **{k: info[k] for k in keep},
+    }
+
+
+def finetune(
+    cfg: TrainConfig,
+    model: TinyCenterNet,
+    steps: int,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+    prefetch: bool = True,
+    teacher: TinyCenterNet | None = None,
+) -> tuple[TinyCenterNet, dict]:
+    """Train an already trained (e.g. slimmed) network on for ``steps`` steps, the learning
+    rate a cosine from ``cfg.lr`` down, on the frames of ``cfg.seed``'s stream, in float32;
+    with a ``teacher`` its outputs are a second target (``distill_loss``)."""
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    model = model.to(memory_format=torch.channels_last)
+    args = (cfg.seed, cfg.views_per_scene, tuple(cfg.fogs), cfg.shuffle_buffer)
+    if not prefetch:
+        return _train(cfg, steps, model, shuffled_training_stream(*args), False, on_step, teacher)
+    with Prefetched(shuffled_training_stream, args, cfg.batch) as stream:
+        return _train(cfg, steps, model, stream, False, on_step, teacher)
+
+
 def _train(
     cfg: TrainConfig,
     steps: int,
@@ -305,7 +385,10 @@ def _train(
     stream: Iterator[LabelledFrame],
     use_bf16: bool,
     on_step: Callable[[int, dict[str, float]], None] | None,
+    teacher: TinyCenterNet | None = None,
 ) -> tuple[TinyCenterNet, dict]:
+    if teacher is not None:
+        teacher = fuse_batchnorm(teacher).to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     flip_rng = np.random.default_rng([cfg.seed, 13])
     start = time.perf_counter()
@@ -331,6 +414,12 @@ def _train(
             frames, flip, out.shape[2], out.shape[3], cfg.dense_regression, cfg.dense_neighbours
         )
         loss, parts = loss_fn(out, tgt, cfg)
+        if teacher is not None:
+            with torch.no_grad():
+                t_out = teacher(x).float()
+            kd = distill_loss(out, t_out, float(tgt["heat"].eq(1.0).sum()))
+            parts["distill"] = float(kd.detach())
+            loss = loss + kd
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -203,7 +203,8 @@ def train_detector_command(
 ) -> None:
     """Train the built-in detector from scratch on mavsim renders; evaluate; write the card.
 
-    Two stages: the dense network (until --steps or --time-budget-s), then (accurate preset)
+    Stages: the dense network (until --steps or --time-budget-s); then (accurate preset) its
+    slimming, a fine-tune of the narrower network distilled from the full one (float32); and
     the box refiner on the dense network's detections (float32, until its steps or
     --refiner-budget-s).
     """
@@ -217,6 +218,7 @@ def train_detector_command(
         preset_config,
         train,
         train_refiner,
+        train_slim,
     )
 
     preset = _preset(preset)
@@ -268,6 +270,15 @@ def train_detector_command(
         )
         if note:
             con.print(note, style="yellow", highlight=False, soft_wrap=True)
+        if cfg.slim_inner is not None:
+            with Progress(*columns, console=con) as progress:
+                task = progress.add_task("slimming", total=cfg.slim_steps, loss=float("nan"))
+                model, slim_info = train_slim(
+                    cfg,
+                    model,
+                    lambda step, parts: progress.update(task, completed=step, loss=parts["loss"]),
+                )
+            info = {**info, "slim": slim_info}
     refiner = None
     if refined:
         with Progress(*columns, console=con) as progress:
@@ -467,6 +478,61 @@ def _setting(weights: Path, imgs, blur, repeats: int, refiner_weights: Path | No
     }
 
 
+NETWORK_WINDOWS = 169  # refiner windows timed per call: the bench batch's first pass
+
+
+def _network_ratios(dets: dict, imgs: np.ndarray, repeats: int) -> dict:
+    """The two networks alone, without the work between them, one thread each, ONNX Runtime
+    against torch (fp32, BatchNorm folded, channels-last) on the same inputs, interleaved:
+    ms per frame of the dense network (the bench batch) and per refiner window (a call of
+    ``NETWORK_WINDOWS``), and torch's time over ONNX Runtime's. What bounds the whole
+    detector's ``speedup_vs_torch``, where the networks are most of the time."""
+    import numpy as np
+    import torch
+
+    from agents.perception import glue
+    from agents.perception.layers import one_intra_op_thread
+    from agents.perception.refine import CROP_COLS, CROP_ROWS
+
+    onnx, eager = dets["onnx"], dets["torch"]
+    x = glue.to_input(imgs)
+    xt = torch.from_numpy(x).contiguous(memory_format=torch.channels_last)
+    rng = np.random.default_rng(0)
+    crops = rng.random((NETWORK_WINDOWS, 3, CROP_ROWS, CROP_COLS), dtype=np.float32)
+    feats = rng.random(NETWORK_WINDOWS, dtype=np.float32)
+    ct = torch.from_numpy(crops).contiguous(memory_format=torch.channels_last)
+    ft = torch.from_numpy(feats)
+    runs = {
+        ("dense", "onnx"): lambda: onnx._ort_dense(x),
+        ("dense", "torch"): lambda: eager.model(xt),
+    }
+    if onnx._ort_refiner is not None and eager.refiner is not None:
+        runs[("refiner", "onnx")] = lambda: onnx._ort_refiner(crops, feats)
+        runs[("refiner", "torch")] = lambda: eager.refiner(ct, ft)
+    times: dict = {key: [] for key in runs}
+    per_round = max(3, -(-repeats // ROUNDS))
+    with torch.inference_mode(), one_intra_op_thread():
+        for fn in runs.values():
+            fn()
+        for _ in range(ROUNDS):
+            for key, fn in runs.items():
+                for _ in range(per_round):
+                    t = time.perf_counter()
+                    fn()
+                    times[key].append(time.perf_counter() - t)
+    out: dict = {}
+    for net, unit, n in (("dense", "frame", imgs.shape[0]), ("refiner", "window", NETWORK_WINDOWS)):
+        if (net, "onnx") not in times:
+            continue
+        ms = {b: 1e3 * float(np.median(times[(net, b)])) / n for b in ("onnx", "torch")}
+        out[net] = {
+            f"onnx_ms_per_{unit}": round(ms["onnx"], 4),
+            f"torch_ms_per_{unit}": round(ms["torch"], 4),
+            "speedup_vs_torch": round(ms["torch"] / ms["onnx"], 2),
+        }
+    return out
+
+
 def _int8_setting(weights: Path, imgs, blur, repeats: int) -> dict:
     """The default's networks in int8 (``agents/perception/quantize.py``) against the same in
     fp32 on ONNX Runtime, interleaved: the int8 block with an ``fp32`` block and
@@ -518,6 +584,11 @@ def bench_detector_command(
     imgs = np.stack([f.image for f in frames])
     blur = np.array([f.blur_px for f in frames])
     default = _setting(weights, imgs, blur, repeats)
+    networks = _network_ratios(
+        {b: _detector(weights, OPERATING_THRESHOLD, "fp32", backend=b) for b in ("onnx", "torch")},
+        imgs,
+        repeats,
+    )
     result = {
         "benchmark": "detector",
         **default,
@@ -531,6 +602,7 @@ def bench_detector_command(
             "capability": torch.backends.cpu.get_cpu_capability(),
             "native_bf16": bf16_supported(),
         },
+        "networks": networks,
         "fp32_intra_op": _time_detector(_unsplit(weights), imgs, blur, repeats)["frames_per_s"],
         "fp32_without_refiner": _time_detector(_without_refiner(weights), imgs, blur, repeats)[
             "frames_per_s"
@@ -576,6 +648,10 @@ def bench_detector_command(
         f"{result['fp32_one_refiner_pass']:.0f} frames/s with one box-refiner pass instead of "
         f"two, {result['fp32_without_refiner']:.0f} without the box refiner; torch in one call "
         f"with intra-op threads {result['fp32_intra_op']:.0f}"
+    )
+    nets = result["networks"]
+    line += "\nthe networks alone, one thread, ONNX Runtime over torch: " + ", ".join(
+        f"{name} {block['speedup_vs_torch']:.2f}x" for name, block in nets.items()
     )
     if result["bf16"]:
         b = result["bf16"]
