@@ -289,3 +289,35 @@ def test_bench_episode_takes_a_scene_override(capsys) -> None:
     assert exc.value.code != 0
     err = capsys.readouterr().err
     assert "episode.agents.detector" in err and "Traceback" not in err
+
+
+def test_rendering_ahead_while_thinking_changes_nothing_under_load(detector):
+    """The in-process loop renders the next step's frames on a thread while the agents think
+    (``Episode._think_while_rendering``): with two CPU hogs running, the summary equals the
+    one of a host that does not (a LocalAgents subclass), and every step but the last
+    rendered ahead."""
+    import subprocess
+    import sys
+
+    from mavsim.app.hosts import LocalAgents, make_behaviours
+
+    class NotAhead(LocalAgents):  # another host kind: the loop does not render ahead for it
+        pass
+
+    scene = load_scene("foggy_highway", {"episode.steps": 5})
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        ahead = Episode(scene, detector=detector)
+        calls: list[int] = []
+        render_ahead = ahead.env.prefetch_frames
+        ahead.env.prefetch_frames = lambda: (calls.append(ahead.env.step_count), render_ahead())
+        a = ahead.run()
+        agents = list(ahead.env.possible_agents)
+        plain = Episode(scene, host=NotAhead(make_behaviours(scene, agents, agents), detector))
+        b = plain.run()
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(timeout=10)
+    assert calls == [0, 1, 2, 3]
+    assert json.dumps(a.summary, indent=2) == json.dumps(b.summary, indent=2)

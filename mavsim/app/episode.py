@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -123,24 +124,37 @@ class Episode:
         pending: PlayedStep | None = None
         images = 0
         steps_done = 0
-        for k in range(self.scene.episode.steps):
-            if should_stop is not None and should_stop():
-                break
-            seen = self._observe()
-            if dispatch is not None:
-                dispatch(self.env, obs, infos)  # the agents start thinking elsewhere...
-            if pending is not None:
-                self._score_and_record(score, pending)  # ...while this process scores
-            thought = self._think(obs, infos)
-            images += thought.images
-            frames = self._frames_to_record(thought)
-            obs, infos, log = self._act(thought)
-            if observer is not None:
-                observer(k, self.env, thought.actions, thought.ego)
-            pending = PlayedStep(k, thought, seen.truth, seen.ego_pose, frames, log, seen.ranges)
-            steps_done = k + 1
-            if progress is not None:
-                progress(k)
+        # the next step's frames render on a thread while a LocalAgents host thinks (it reads
+        # only the observations; a host of another kind may use the env meanwhile)
+        renderer = (
+            ThreadPoolExecutor(1, thread_name_prefix="prefetch")
+            if type(self.host) is LocalAgents
+            else None
+        )
+        try:
+            for k in range(self.scene.episode.steps):
+                if should_stop is not None and should_stop():
+                    break
+                seen = self._observe()
+                if dispatch is not None:
+                    dispatch(self.env, obs, infos)  # the agents start thinking elsewhere...
+                if pending is not None:
+                    self._score_and_record(score, pending)  # ...while this process scores
+                thought = self._think_while_rendering(obs, infos, renderer)
+                images += thought.images
+                frames = self._frames_to_record(thought)
+                obs, infos, log = self._act(thought)
+                if observer is not None:
+                    observer(k, self.env, thought.actions, thought.ego)
+                pending = PlayedStep(
+                    k, thought, seen.truth, seen.ego_pose, frames, log, seen.ranges
+                )
+                steps_done = k + 1
+                if progress is not None:
+                    progress(k)
+        finally:
+            if renderer is not None:
+                renderer.shutdown()
         if pending is not None:
             self._score_and_record(score, pending)
         counts = self.env.radio_counts()
@@ -179,6 +193,23 @@ class Episode:
         truth["visible_any"] = visible_mask(truth["index"], flags)
         truth["views"] = views  # type: ignore[assignment]
         return _Observed(truth, env.pose(EGO), env.visual_ranges())
+
+    def _think_while_rendering(
+        self, obs: dict[str, Any], infos: dict[str, Any], renderer: ThreadPoolExecutor | None
+    ) -> HostStep:
+        """``_think``, with the next step's camera frames rendered on ``renderer`` (a thread)
+        meanwhile: they depend on world time only, not on the actions (``env.prefetch_frames``),
+        the renderer's kernels release the GIL, and the detector's networks leave a core idle
+        part of the time (an odd batch, the work between the calls). The host does not touch
+        the env while it thinks; the frames are the same whichever thread renders them (each
+        camera's noise is keyed by its vehicle and time)."""
+        if renderer is None or self.env.step_count + 1 >= self.scene.episode.steps:
+            return self._think(obs, infos)
+        rendering = renderer.submit(self.env.prefetch_frames)
+        try:
+            return self._think(obs, infos)
+        finally:
+            rendering.result()
 
     def _think(self, obs: dict[str, Any], infos: dict[str, Any]) -> HostStep:
         """The host turns the observations into actions (detector batch, behaviours)."""

@@ -19,7 +19,7 @@ SKY_DEPTH_M = 1.0e5
 COORD_LIMIT_PX = 1.0e5
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def clip_project_one(verts, a0, a1, f, cx, cy, near, out_uv, w):
     """Clip polygon verts[a0:a1] (camera coordinates) against z = near (Sutherland-Hodgman) and
     project it into out_uv from row ``w``; returns the next free row (``w`` if nothing is left)."""
@@ -49,7 +49,7 @@ def clip_project_one(verts, a0, a1, f, cx, cy, near, out_uv, w):
 MAX_SPANS_PER_ROW = 64
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def poly_spans(uv, s, e, h, w, ox, oy, xs, spans):
     """Scanline spans (row, x_begin, x_end) of polygon rows uv[s:e] clipped to an h x w buffer
     at offset (ox, oy): pixel centres inside the polygon (even-odd rule, half-open); returns count.
@@ -108,7 +108,7 @@ def poly_spans(uv, s, e, h, w, ox, oy, xs, spans):
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fill_poly(buf, uv, s, e, value, ox, oy, xs, spans):
     """Fill polygon rows uv[s:e] with ``value`` into ``buf`` (offset ox, oy); returns pixels set."""
     h, w = buf.shape
@@ -122,7 +122,7 @@ def fill_poly(buf, uv, s, e, value, ox, oy, xs, spans):
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def fill_surface(
     ids,
     albedo,
@@ -168,7 +168,7 @@ def fill_surface(
                 trans[y, x] = np.float32(t_lut[k] + (t_lut[k + 1] - t_lut[k]) * (q - k))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def newell_plane(verts, s, e):
     """Plane of a 3D polygon (Newell's normal n, offset d = n . centroid) as (A, B, C, d) with
     1/z = A xn + B yn + C; d < 0 when the camera (origin) is on the side the normal points to."""
@@ -190,7 +190,7 @@ def newell_plane(verts, s, e):
     return nx / dd, ny / dd, nz / dd, d
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def painter_order(rect, bbox, valid, cam_s, cam_l):
     """Back-to-front order of road-aligned footprints (s0, s1, l0, l1) seen from the camera.
 
@@ -275,7 +275,7 @@ def painter_order(rect, bbox, valid, cam_s, cam_l):
     return order
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, nogil=True)
 def shade(albedo, trans, grain, airlight, ids, img):
     """Koschmieder fog per pixel: I = J t + A (1 - t), with J the albedo times surface grain
     (none on the sky: surface id 0).
@@ -300,7 +300,7 @@ def shade(albedo, trans, grain, airlight, ids, img):
         o[3 * i + 2] = np.uint8(min(max(base + np.float32(a[3 * i + 2]) * g, lo), hi))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def render_frame(
     verts_w,
     start,
@@ -530,7 +530,7 @@ def render_frame(
     return first_object_id + surf_color.shape[0]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ground_vertices(
     rel_s, is_dash, lat, order, s_cam, first_dash, step_m, x_tab, y_tab, h_tab, rot, origin, out
 ):
@@ -568,7 +568,7 @@ def ground_vertices(
         out[i, 2] = rot[2, 0] * dx + rot[2, 1] * dy + rot[2, 2] * dz
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pedestrian_truth(total, seen, bbox, feet, height, origin, beta, width, height_px):
     """Ground truth of the pedestrians whose figure reaches the image, nearest first.
 
