@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
 from concurrent.futures import ThreadPoolExecutor
 
@@ -582,10 +583,11 @@ def test_refiner_improves_localisation_of_the_real_model() -> None:
 
 def test_second_refiner_pass_improves_the_real_model() -> None:
     """Two passes of the refiner (the default) against one, on held-out frames in clear
-    weather: higher AP within 60 m and over the image. Validation seeds 112-123: on seeds 0-5
-    (36 frames, the sample before) the slimmed network scored 0.875 with one pass and 0.846
-    with two within 60 m, while on the 60 validation scenes 100-159 two passes gain 0.013
-    (0.840 -> 0.854, docs/DETECTOR.md): 36 frames are too few to tell."""
+    weather: higher AP within 60 m and over the image. Validation seeds 112-123, picked after
+    the slimmed network failed this on seeds 0-5 (36 frames, the sample before: 0.875 with one
+    pass against 0.846 with two within 60 m), while on the 60 validation scenes 100-159 two
+    passes gain 0.013 (0.840 -> 0.854, docs/DETECTOR.md): 36 frames are too few to tell. The
+    slow test below runs those 60 scenes."""
     torch.set_num_threads(2)
     fogs = {"clear": None}
     seeds = list(range(112, 124))
@@ -593,6 +595,20 @@ def test_second_refiner_pass_improves_the_real_model() -> None:
     one = evaluate_detector(TinyCenterNetDetector(refine_passes=1), seeds, views=6, fogs=fogs)
     one = one["clear"]
     assert two["within_60m"]["ap50"] > one["within_60m"]["ap50"], (two, one)
+    assert two["ap50"] > one["ap50"], (two, one)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("MAVSIM_SLOW"), reason="exhaustive: MAVSIM_SLOW=1 runs it")
+def test_second_refiner_pass_improves_the_real_model_on_60_validation_scenes() -> None:
+    """The second pass on every validation scene (100-159, 10 views, clear; 1-2 min)."""
+    torch.set_num_threads(2)
+    fogs = {"clear": None}
+    seeds = list(range(100, 160))
+    two = evaluate_detector(TinyCenterNetDetector(), seeds, views=10, fogs=fogs)["clear"]
+    one = evaluate_detector(TinyCenterNetDetector(refine_passes=1), seeds, views=10, fogs=fogs)
+    one = one["clear"]
+    assert two["within_60m"]["ap50"] > one["within_60m"]["ap50"] + 0.005, (two, one)
     assert two["ap50"] > one["ap50"], (two, one)
 
 
@@ -675,6 +691,16 @@ def test_refiner_only_needs_the_training_record(tmp_path, capsys) -> None:
     assert exc.value.code != 0
     err = capsys.readouterr().err
     assert "training record" in err and "Traceback" not in err
+
+
+def test_slim_steps_on_a_preset_without_slimming_is_one_clear_error(tmp_path, capsys) -> None:
+    from mavsim.app import cli
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["train-detector", "--preset", "fast", "--slim-steps", "5", "--out", "x.pt"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--slim-steps: the fast preset is not slimmed" in err and "Traceback" not in err
 
 
 def test_bench_detector_reports_both_settings() -> None:

@@ -69,7 +69,9 @@ def test_slimmed_weights_round_trip(net, tmp_path) -> None:
     assert "inner" not in torch.load(tmp_path / "full.pt", weights_only=True)
 
 
-@pytest.mark.parametrize("inner", [[24, 40, 40], [0, 40, 40, 24], ["24", 40, 40, 24], 7])
+@pytest.mark.parametrize(
+    "inner", [[24, 40, 40], [0, 40, 40, 24], ["24", 40, 40, 24], [True, 40, 40, 24], 7]
+)
 def test_a_bad_inner_entry_is_one_clear_error(net, tmp_path, inner) -> None:
     path = tmp_path / "bad.pt"
     save_model(slim(net, (24, 40, 40, 24)), path)
@@ -113,3 +115,23 @@ def test_train_slim_is_deterministic_and_narrower() -> None:
     assert info["from_inner"] == [16, 32, 32, 16]
     for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
         assert torch.equal(va, vb), k
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("widths", 5, "'widths' must be three channel counts"),
+        ("widths", [None, 1, 2], "'widths' must be three channel counts"),
+        ("widths", [16, 32, 10**9], "'widths' must be three channel counts"),
+        ("context", -1, "'context' must be a channel count"),
+        ("context", 2.5, "'context' must be a channel count"),
+    ],
+)
+def test_bad_widths_or_context_are_one_clear_error(net, tmp_path, key, value, match) -> None:
+    path = tmp_path / "bad.pt"
+    save_model(net, path)
+    blob = torch.load(path, weights_only=True)
+    blob[key] = value
+    torch.save(blob, path)
+    with pytest.raises(WeightsError, match=rf"bad\.pt: {match}"):
+        load_weights(path)

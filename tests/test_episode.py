@@ -291,27 +291,36 @@ def test_bench_episode_takes_a_scene_override(capsys) -> None:
     assert "episode.agents.detector" in err and "Traceback" not in err
 
 
-def test_rendering_ahead_while_thinking_changes_nothing_under_load(detector):
+def test_rendering_ahead_while_thinking_changes_nothing_under_load(detector, monkeypatch):
     """The in-process loop renders the next step's frames on a thread while the agents think
     (``Episode._think_while_rendering``): with two CPU hogs running, the summary equals the
-    one of a host that does not (a LocalAgents subclass), and every step but the last
-    rendered ahead."""
+    one of a host that does not (a LocalAgents subclass), every step's next frames rendered
+    ahead, and the env used those frames (each camera rendered once a step)."""
     import subprocess
     import sys
 
     from mavsim.app.hosts import LocalAgents, make_behaviours
+    from mavsim.sensors.renderer import Renderer
 
     class NotAhead(LocalAgents):  # another host kind: the loop does not render ahead for it
         pass
 
-    scene = load_scene("foggy_highway", {"episode.steps": 5})
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    steps = 5
+    scene = load_scene("foggy_highway", {"episode.steps": steps})
+    hogs: list[subprocess.Popen] = []
     try:
+        hogs += [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
         ahead = Episode(scene, detector=detector)
         calls: list[int] = []
+        renders: list[int] = []
         render_ahead = ahead.env.prefetch_frames
         ahead.env.prefetch_frames = lambda: (calls.append(ahead.env.step_count), render_ahead())
+        render = Renderer.render_vehicle
+        monkeypatch.setattr(
+            Renderer, "render_vehicle", lambda *a, **k: (renders.append(1), render(*a, **k))[1]
+        )
         a = ahead.run()
+        monkeypatch.setattr(Renderer, "render_vehicle", render)
         agents = list(ahead.env.possible_agents)
         plain = Episode(scene, host=NotAhead(make_behaviours(scene, agents, agents), detector))
         b = plain.run()
@@ -319,5 +328,7 @@ def test_rendering_ahead_while_thinking_changes_nothing_under_load(detector):
         for h in hogs:
             h.kill()
             h.wait(timeout=10)
-    assert calls == [0, 1, 2, 3]
+    assert calls == [0, 1, 2, 3, 4]  # the last step's too: its frames are the final observation
+    # reset's frames, then each step's rendered ahead and not again in the step (110 if not)
+    assert len(renders) == (steps + 1) * len(agents)
     assert json.dumps(a.summary, indent=2) == json.dumps(b.summary, indent=2)

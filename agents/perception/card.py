@@ -91,14 +91,15 @@ def _slim_text(info: dict | None, teacher_steps: int) -> str:
     full = "/".join(str(v) for v in info["from_inner"])
     refiner_note = (
         " The box refiner below was trained on the full network's detections, before the"
-        " slimming (`mavsim train-detector` trains it on the slimmed network's)."
+        " slimming; `mavsim train-detector` trains it on the slimmed network's, so the command"
+        " above regenerates this file's dense network but not its refiner."
         if info.get("refiner_on_full_network")
         else ""
     )
     return f"""
 **Slimmed** (`agents/perception/slim.py`): the {teacher_steps}-step network's inner channels
 (stage 4's middle conv, stage 8's first two, the fusion conv) cut from {full} to {inner}, keeping
-those with the largest BatchNorm scale |gamma| (network slimming); then fine-tuned
+those with the largest BatchNorm scale |gamma| (as network slimming does); then fine-tuned
 {info["steps_done"]} steps ({info["frames_seen"]} frames, scene stream of seed {info["data_seed"]})
 in {info["train_s"]} s, AdamW lr {info["lr"]} cosine, float32, on the loss above plus a
 distillation term from the full network (its heatmap's binary KL divergence per cell and L1 to

@@ -69,10 +69,10 @@ class TinyCenterNet(nn.Module):
         self.fusion = fusion
         # the channels inside the blocks, where they differ from the stage's width (a slimmed
         # network, ``slim.py``): stage 4's middle conv, stage 8's first two, the fusion conv
-        m4, m8a, m8b, fo = inner if inner is not None else (b, c, c, b)
-        self.inner = (int(m4), int(m8a), int(m8b), int(fo))
-        if min(self.inner) < 1:
-            raise ValueError(f"inner channel counts must be positive, got {inner}")
+        self.inner = tuple(int(v) for v in (inner if inner is not None else (b, c, c, b)))
+        if len(self.inner) != 4 or min(self.inner) < 1:
+            raise ValueError(f"inner must be four positive channel counts, got {inner}")
+        m4, m8a, m8b, fo = self.inner
         if fusion == "concat" and fo != b:
             raise ValueError("a slimmed fusion conv (inner[3] != widths[1]) needs fusion 'add'")
         self.stage4 = nn.Sequential(
@@ -204,25 +204,29 @@ def load_weights(
     if fusion not in FUSIONS:
         raise WeightsError(f"{p}: unknown fusion {fusion!r} (allowed: {', '.join(FUSIONS)})")
     inner = blob.get("inner")
-    if inner is not None and (
-        not isinstance(inner, list | tuple)
-        or len(inner) != 4
-        or not all(isinstance(v, int) and 0 < v <= 1024 for v in inner)
-    ):
+    if inner is not None and not _channel_counts(inner, 4):
         raise WeightsError(f"{p}: 'inner' must be four channel counts in 1-1024, got {inner!r}")
+    if not _channel_counts(blob["widths"], 3):
+        raise WeightsError(
+            f"{p}: 'widths' must be three channel counts in 1-1024, got {blob['widths']!r}"
+        )
+    context = blob.get("context", 0)
+    if not (type(context) is int and 0 <= context <= 1024):
+        raise WeightsError(f"{p}: 'context' must be a channel count in 0-1024, got {context!r}")
     try:
         model = TinyCenterNet(
-            tuple(int(w) for w in blob["widths"]),
-            int(blob.get("context", 0)),
+            tuple(blob["widths"]),
+            context,
             fusion,
             None if inner is None else tuple(inner),
         )
-    except ValueError as exc:
+    except (TypeError, ValueError) as exc:
         raise WeightsError(f"{p}: {exc}") from None
     _load_state(
         model,
         blob["state_dict"],
-        f"{p}: weights do not fit TinyCenterNet{model.widths} (context {model.context})",
+        f"{p}: weights do not fit TinyCenterNet{model.widths} (context {model.context}, "
+        f"inner {model.inner})",
     )
     refiner = None
     ref = blob.get("refiner")
@@ -238,6 +242,15 @@ def load_weights(
         )
         refiner.eval()
     return model.eval(), refiner
+
+
+def _channel_counts(value: object, n: int) -> bool:
+    """Whether a weights file's entry is ``n`` channel counts (plain ints, not bools) in 1-1024."""
+    return (
+        isinstance(value, list | tuple)
+        and len(value) == n
+        and all(type(v) is int and 0 < v <= 1024 for v in value)
+    )
 
 
 def _load_state(module: nn.Module, state: dict, what: str) -> None:

@@ -1,9 +1,12 @@
 """Slimming a trained dense network: drop the inner channels its BatchNorm scales least.
 
-Network slimming (Liu et al., ICCV 2017): a channel whose BatchNorm scale |gamma| is small
-contributes little after the ReLU, so the channels inside a block pair (a conv's outputs and
-the next conv's inputs) can be cut to the largest |gamma| and the network fine-tuned briefly
-(``train.finetune``). Only channels inside the stages are cut (``TinyCenterNet.inner``: stage
+Pruning by BatchNorm scale, as in network slimming (Liu et al., ICCV 2017), but on a network
+trained without their L1 penalty on the scales: a channel whose |gamma| is small varies little
+after the ReLU, so the channels inside a block pair (a conv's outputs and the next conv's
+inputs) are cut to the largest |gamma|, and the network is fine-tuned with distillation
+(``train.train_slim``). A cut channel's constant part (ReLU of its BatchNorm shift) is not folded
+into the next layer; the fine-tune relearns it. Only channels inside the stages are cut
+(``TinyCenterNet.inner``: stage
 4's middle conv, stage 8's first two, the fusion conv); the stage outputs that feed the
 lateral connections keep their widths, so the graph is the same shape with fewer channels.
 """

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -203,13 +203,23 @@ class Episode:
         part of the time (an odd batch, the work between the calls). The host does not touch
         the env while it thinks; the frames are the same whichever thread renders them (each
         camera's noise is keyed by its vehicle and time)."""
-        if renderer is None or self.env.step_count + 1 >= self.scene.episode.steps:
+        if renderer is None:
             return self._think(obs, infos)
-        rendering = renderer.submit(self.env.prefetch_frames)
+        rendering = renderer.submit(self._render_ahead)
         try:
-            return self._think(obs, infos)
-        finally:
-            rendering.result()
+            thought = self._think(obs, infos)
+        except BaseException:
+            wait([rendering])  # the host's error is the one to raise, the env left idle
+            raise
+        rendering.result()
+        return thought
+
+    def _render_ahead(self) -> None:
+        """``env.prefetch_frames``, its time counted in the env phase (on the render thread,
+        so the phases can add up to more than the wall time)."""
+        c0 = time.perf_counter()
+        self.env.prefetch_frames()
+        self.timing["env"] += time.perf_counter() - c0
 
     def _think(self, obs: dict[str, Any], infos: dict[str, Any]) -> HostStep:
         """The host turns the observations into actions (detector batch, behaviours)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -192,6 +193,15 @@ def train_detector_command(
             "AVX-512 BF16, about 1.7x faster; float32 elsewhere).",
         ),
     ] = False,
+    slim_steps: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            max=1_000_000,
+            help="Steps of the slimming stage's distilled fine-tune (accurate preset; default "
+            "2000, about 18 min on 2 cores in float32; 0: no slimming, the full network).",
+        ),
+    ] = None,
     refiner_only: Annotated[
         bool,
         typer.Option(
@@ -236,7 +246,12 @@ def train_detector_command(
         bf16=not fp32,
         # --steps holds in either precision (the preset's own count differs in float32)
         **({} if steps is None else {"steps": steps, "fp32_steps": None}),
+        **({} if slim_steps is None else {"slim_steps": slim_steps}),
     )
+    if slim_steps == 0:
+        cfg = dataclasses.replace(cfg, slim_inner=None)
+    if slim_steps and cfg.slim_inner is None:
+        raise UserError(f"--slim-steps: the {preset} preset is not slimmed (use 0 or leave it out)")
     con = Console(stderr=True)
     columns = (
         TextColumn("{task.description}"),
@@ -254,6 +269,8 @@ def train_detector_command(
         try:
             info = json.loads(old.read_text())["train"]
             info.pop("refiner", None)
+            if isinstance(info.get("slim"), dict):  # the refiner trained now reads its network
+                info["slim"].pop("refiner_on_full_network", None)
         except (OSError, ValueError, KeyError, TypeError):
             raise UserError(
                 f"--refiner-only: {old} (the dense network's training record) is missing or "
@@ -311,6 +328,11 @@ def train_detector_command(
     ref = info.get("refiner")
     typer.echo(
         f"wrote {out}, {card_path(out, preset)} ({info['steps_done']} steps, {info['train_s']} s"
+        + (
+            f"; slimming {sl['steps_done']} steps, {sl['train_s']} s"
+            if (sl := info.get("slim"))
+            else ""
+        )
         + (f"; refiner {ref['steps_done']} steps, {ref['train_s']} s)" if ref else ")")
     )
 
