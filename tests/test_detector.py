@@ -581,6 +581,15 @@ def test_refiner_improves_localisation_of_the_real_model() -> None:
     assert a["mean_iou"] > b["mean_iou"], (a, b)
 
 
+def _two_and_one_refiner_passes(seeds: list[int], views: int) -> tuple[dict, dict]:
+    """The default detector's clear-weather reports with two refiner passes and with one."""
+    torch.set_num_threads(2)
+    fogs = {"clear": None}
+    two = evaluate_detector(TinyCenterNetDetector(), seeds, views=views, fogs=fogs)["clear"]
+    one = evaluate_detector(TinyCenterNetDetector(refine_passes=1), seeds, views=views, fogs=fogs)
+    return two, one["clear"]
+
+
 def test_second_refiner_pass_improves_the_real_model() -> None:
     """Two passes of the refiner (the default) against one, on held-out frames in clear
     weather: higher AP within 60 m and over the image. Validation seeds 112-123, picked after
@@ -588,12 +597,7 @@ def test_second_refiner_pass_improves_the_real_model() -> None:
     pass against 0.846 with two within 60 m), while on the 60 validation scenes 100-159 two
     passes gain 0.013 (0.840 -> 0.854, docs/DETECTOR.md): 36 frames are too few to tell. The
     slow test below runs those 60 scenes."""
-    torch.set_num_threads(2)
-    fogs = {"clear": None}
-    seeds = list(range(112, 124))
-    two = evaluate_detector(TinyCenterNetDetector(), seeds, views=6, fogs=fogs)["clear"]
-    one = evaluate_detector(TinyCenterNetDetector(refine_passes=1), seeds, views=6, fogs=fogs)
-    one = one["clear"]
+    two, one = _two_and_one_refiner_passes(list(range(112, 124)), views=6)
     assert two["within_60m"]["ap50"] > one["within_60m"]["ap50"], (two, one)
     assert two["ap50"] > one["ap50"], (two, one)
 
@@ -602,12 +606,7 @@ def test_second_refiner_pass_improves_the_real_model() -> None:
 @pytest.mark.skipif(not os.environ.get("MAVSIM_SLOW"), reason="exhaustive: MAVSIM_SLOW=1 runs it")
 def test_second_refiner_pass_improves_the_real_model_on_60_validation_scenes() -> None:
     """The second pass on every validation scene (100-159, 10 views, clear; 1-2 min)."""
-    torch.set_num_threads(2)
-    fogs = {"clear": None}
-    seeds = list(range(100, 160))
-    two = evaluate_detector(TinyCenterNetDetector(), seeds, views=10, fogs=fogs)["clear"]
-    one = evaluate_detector(TinyCenterNetDetector(refine_passes=1), seeds, views=10, fogs=fogs)
-    one = one["clear"]
+    two, one = _two_and_one_refiner_passes(list(range(100, 160)), views=10)
     assert two["within_60m"]["ap50"] > one["within_60m"]["ap50"] + 0.005, (two, one)
     assert two["ap50"] > one["ap50"], (two, one)
 

@@ -318,12 +318,7 @@ def train(
         memory_format=torch.channels_last
     )
     use_bf16 = cfg.bf16 and bf16_supported()
-    steps = planned_steps(cfg)
-    args = (cfg.seed, cfg.views_per_scene, tuple(cfg.fogs), cfg.shuffle_buffer)
-    if not prefetch:
-        return _train(cfg, steps, model, shuffled_training_stream(*args), use_bf16, on_step)
-    with Prefetched(shuffled_training_stream, args, cfg.batch) as stream:
-        return _train(cfg, steps, model, stream, use_bf16, on_step)
+    return _train_on_stream(cfg, planned_steps(cfg), model, use_bf16, on_step, prefetch)
 
 
 def train_slim(
@@ -371,11 +366,26 @@ def finetune(
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     model = model.to(memory_format=torch.channels_last)
+    return _train_on_stream(cfg, steps, model, False, on_step, prefetch, teacher)
+
+
+def _train_on_stream(
+    cfg: TrainConfig,
+    steps: int,
+    model: TinyCenterNet,
+    use_bf16: bool,
+    on_step: Callable[[int, dict[str, float]], None] | None,
+    prefetch: bool,
+    teacher: TinyCenterNet | None = None,
+) -> tuple[TinyCenterNet, dict]:
+    """``_train`` on ``cfg.seed``'s shuffled training stream, rendered in a child process
+    with ``prefetch`` (the same frames in the same order either way)."""
     args = (cfg.seed, cfg.views_per_scene, tuple(cfg.fogs), cfg.shuffle_buffer)
     if not prefetch:
-        return _train(cfg, steps, model, shuffled_training_stream(*args), False, on_step, teacher)
-    with Prefetched(shuffled_training_stream, args, cfg.batch) as stream:
-        return _train(cfg, steps, model, stream, False, on_step, teacher)
+        stream = shuffled_training_stream(*args)
+        return _train(cfg, steps, model, stream, use_bf16, on_step, teacher)
+    with Prefetched(shuffled_training_stream, args, cfg.batch) as prefetched:
+        return _train(cfg, steps, model, prefetched, use_bf16, on_step, teacher)
 
 
 def _train(

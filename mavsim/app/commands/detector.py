@@ -277,34 +277,32 @@ def train_detector_command(
                 "unreadable; train both stages instead"
             ) from None
     else:
-        with Progress(*columns, console=con) as progress:
-            task = progress.add_task("dense network", total=planned_steps(cfg), loss=float("nan"))
-            model, info = train(
-                cfg, lambda step, parts: progress.update(task, completed=step, loss=parts["loss"])
-            )
+        model, info = _with_progress(
+            con, columns, "dense network", planned_steps(cfg), lambda shown: train(cfg, shown)
+        )
         note = budget_note(
             info["steps_done"], info["steps_planned"], info["train_s"], time_budget_s
         )
         if note:
             con.print(note, style="yellow", highlight=False, soft_wrap=True)
         if cfg.slim_inner is not None:
-            with Progress(*columns, console=con) as progress:
-                task = progress.add_task("slimming", total=cfg.slim_steps, loss=float("nan"))
-                model, slim_info = train_slim(
-                    cfg,
-                    model,
-                    lambda step, parts: progress.update(task, completed=step, loss=parts["loss"]),
-                )
+            model, slim_info = _with_progress(
+                con,
+                columns,
+                "slimming",
+                cfg.slim_steps,
+                lambda shown: train_slim(cfg, model, shown),
+            )
             info = {**info, "slim": slim_info}
     refiner = None
     if refined:
-        with Progress(*columns, console=con) as progress:
-            task = progress.add_task("box refiner", total=ref_cfg.steps, loss=float("nan"))
-            refiner, ref_info = train_refiner(
-                model,
-                ref_cfg,
-                lambda step, parts: progress.update(task, completed=step, loss=parts["loss"]),
-            )
+        refiner, ref_info = _with_progress(
+            con,
+            columns,
+            "box refiner",
+            ref_cfg.steps,
+            lambda shown: train_refiner(model, ref_cfg, shown),
+        )
         info = {**info, "refiner": ref_info}
     save_model(model, out, refiner)
     # the ONNX Runtime graphs of these weights, into the cache keyed by their checksum
@@ -335,6 +333,13 @@ def train_detector_command(
         )
         + (f"; refiner {ref['steps_done']} steps, {ref['train_s']} s)" if ref else ")")
     )
+
+
+def _with_progress(con, columns, label: str, total: int, run):
+    """``run(on_step)`` with a progress bar ``label`` of ``total`` steps showing the loss."""
+    with Progress(*columns, console=con) as progress:
+        task = progress.add_task(label, total=total, loss=float("nan"))
+        return run(lambda step, parts: progress.update(task, completed=step, loss=parts["loss"]))
 
 
 def budget_note(steps_done: int, steps: int, train_s: float, budget_s: float) -> str | None:
