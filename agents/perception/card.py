@@ -128,6 +128,11 @@ of the figure for an even k, taken off after)."""
         if c.get("score_target", "presence") == "iou"
         else "the probability that the window holds one"
     )
+    warmup = (
+        f" (rising linearly over the first {c['warmup_steps']} steps)"
+        if c.get("warmup_steps")
+        else ""
+    )
     return f"""
 ## Box refiner
 A second stage (`agents/perception/refine.py`): each detection shorter than
@@ -143,7 +148,7 @@ network's detections (score >= {c["det_threshold"]}, box NMS at IoU
 box, those that overlap nothing
 (IoU < {c["neg_iou"]}) learn "none", and every pedestrian enters once more with a jittered
 box; {info["samples"]} windows ({info["positives"]} with a pedestrian), AdamW lr {c["lr"]}
-cosine, batch {c["batch"]}, {info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE,
+cosine{warmup}, batch {c["batch"]}, {info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE,
 random flips; {info["train_s"]} s (of which data {info["data_s"]} s) on {c["threads"]}
 thread(s).{blur}
 """

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -25,6 +27,9 @@ from agents.perception.data import (
     training_stream,
 )
 from agents.perception.prefetch import Prefetched
+
+if TYPE_CHECKING:
+    from agents.perception.refine import BoxRefiner
 
 
 @dataclass(frozen=True)
@@ -497,6 +502,11 @@ class RefinerConfig:
     blur_input: bool = True  # windows widened by, and the refiner told, each frame's blur
     score_target: str = "iou"  # the logit learns: "iou" or "presence" (0/1), see above
     fogs: tuple[float | None, ...] = REFINER_FOGS
+    # steps over which the learning rate rises linearly to its cosine (0: none). Without it,
+    # seed 0 on a 2-vCPU AMD EPYC ended at a training loss of 1.79 (0.797 AP50 within 60 m,
+    # validation seeds, clear) and seed 1 at 1.44 (0.841); with 500 steps both at 1.39
+    # (0.851, 0.853). docs/DETECTOR.md, Training
+    warmup_steps: int = 500
 
 
 def refiner_samples(
@@ -613,19 +623,43 @@ def train_refiner(
     model: TinyCenterNet,
     cfg: RefinerConfig,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    init: BoxRefiner | None = None,
 ):
     """Train the box refiner for the trained ``model`` (float32; deterministic for a seed, a
-    model and a thread count). Returns the refiner (eval mode) and an info dict."""
-    from agents.perception.refine import BoxRefiner
+    model and a thread count). Returns the refiner (eval mode) and an info dict.
 
+    ``init``: a refiner to start from (fine-tuning, e.g. for a dense network that changed);
+    None starts from random weights (``cfg.seed``). Its width and blur input are kept.
+    """
     if cfg.score_target not in SCORE_TARGETS:
         raise ValueError(f"score_target must be one of {SCORE_TARGETS}, got {cfg.score_target!r}")
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
-    crops, boxes, labels, blur = refiner_samples(model, cfg)
+    samples = refiner_samples(model, cfg)
     data_s = time.perf_counter() - start
+    refiner, info = fit_refiner(samples, cfg, on_step, init, start)
+    return refiner, {**info, "data_s": round(data_s, 1)}
+
+
+def fit_refiner(
+    samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    cfg: RefinerConfig,
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
+    init: BoxRefiner | None = None,
+    start: float | None = None,
+):
+    """The refiner's optimisation on ``refiner_samples``' output (``train_refiner`` without
+    the data). ``start``: the ``perf_counter`` the time budget counts from (default: now)."""
+    from agents.perception.refine import BoxRefiner
+
+    start = time.perf_counter() if start is None else start
+    crops, boxes, labels, blur = samples
     torch.manual_seed(cfg.seed)
-    refiner = BoxRefiner(cfg.width, cfg.blur_input).to(memory_format=torch.channels_last)
+    if init is None:
+        refiner = BoxRefiner(cfg.width, cfg.blur_input)
+    else:
+        refiner = copy.deepcopy(init)
+    refiner = refiner.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(refiner.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     x_all = torch.from_numpy(crops)
     y_all = torch.from_numpy(boxes)
@@ -637,6 +671,8 @@ def train_refiner(
     refiner.train()
     for step in range(1, cfg.steps + 1):
         lr = cfg.lr * cosine_share(step, cfg.steps)
+        if step <= cfg.warmup_steps:
+            lr *= step / cfg.warmup_steps
         for g in opt.param_groups:
             g["lr"] = lr
         idx = torch.randint(len(x_all), (cfg.batch,), generator=gen)
@@ -676,8 +712,9 @@ def train_refiner(
         "samples": len(x_all),
         "positives": int(labels.sum()),
         "steps_done": step,
-        "data_s": round(data_s, 1),
         "train_s": round(time.perf_counter() - start, 1),
         "history": history,
     }
+    if init is not None:
+        info["fine_tuned_from"] = "a trained refiner"
     return refiner, info
