@@ -697,9 +697,19 @@ def test_fit_refiner_warms_up_and_starts_from_a_given_refiner() -> None:
     ]
     assert np.allclose(lrs, expected) and lrs[0] == pytest.approx(cfg.lr / 4)
     # no steps: the refiner handed in comes back unchanged (a random one would not)
+    before = {k: v.clone() for k, v in shipped.state_dict().items()}
     same, info = fit_refiner(samples, dataclasses.replace(cfg, steps=0), init=shipped)
-    a, b = same.state_dict(), shipped.state_dict()
-    assert info["steps_done"] == 0 and all(torch.equal(a[k], b[k]) for k in b)
+    a = same.state_dict()
+    assert info["steps_done"] == 0 and all(torch.equal(a[k], before[k]) for k in before)
+    # steps move a copy, never the refiner handed in
+    moved, info = fit_refiner(samples, dataclasses.replace(cfg, steps=2), init=shipped)
+    a, b = moved.state_dict(), shipped.state_dict()
+    assert info["fine_tuned"] and not all(torch.equal(a[k], before[k]) for k in before)
+    assert all(torch.equal(b[k], before[k]) for k in before)
+    with pytest.raises(ValueError, match="init: a refiner of width 16"):
+        fit_refiner(samples, dataclasses.replace(cfg, width=8), init=shipped)
+    with pytest.raises(ValueError, match="warmup_steps must be >= 0"):
+        fit_refiner(samples, dataclasses.replace(cfg, warmup_steps=-1))
 
 
 def test_refiner_only_needs_the_training_record(tmp_path, capsys) -> None:

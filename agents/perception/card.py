@@ -133,6 +133,7 @@ of the figure for an even k, taken off after)."""
         if c.get("warmup_steps")
         else ""
     )
+    start = ", fine-tuned from a trained refiner" if info.get("fine_tuned") else ""
     return f"""
 ## Box refiner
 A second stage (`agents/perception/refine.py`): each detection shorter than
@@ -148,9 +149,9 @@ network's detections (score >= {c["det_threshold"]}, box NMS at IoU
 box, those that overlap nothing
 (IoU < {c["neg_iou"]}) learn "none", and every pedestrian enters once more with a jittered
 box; {info["samples"]} windows ({info["positives"]} with a pedestrian), AdamW lr {c["lr"]}
-cosine{warmup}, batch {c["batch"]}, {info["steps_done"]} steps, {c["box_weight"]} x L1 box + BCE,
-random flips; {info["train_s"]} s (of which data {info["data_s"]} s) on {c["threads"]}
-thread(s).{blur}
+cosine{warmup}, batch {c["batch"]}, {info["steps_done"]} steps{start},
+{c["box_weight"]} x L1 box + BCE, random flips; {info["train_s"]} s (of which data
+{info["data_s"]} s) on {c["threads"]} thread(s).{blur}
 """
 
 

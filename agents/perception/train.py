@@ -7,7 +7,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -502,10 +502,8 @@ class RefinerConfig:
     blur_input: bool = True  # windows widened by, and the refiner told, each frame's blur
     score_target: str = "iou"  # the logit learns: "iou" or "presence" (0/1), see above
     fogs: tuple[float | None, ...] = REFINER_FOGS
-    # steps over which the learning rate rises linearly to its cosine (0: none). Without it,
-    # seed 0 on a 2-vCPU AMD EPYC ended at a training loss of 1.79 (0.797 AP50 within 60 m,
-    # validation seeds, clear) and seed 1 at 1.44 (0.841); with 500 steps both at 1.39
-    # (0.851, 0.853). docs/DETECTOR.md, Training
+    # steps over which the learning rate rises linearly to its cosine (0: none; without it
+    # one of two seeds trained far worse: docs/DETECTOR.md, "The refiner's warm-up")
     warmup_steps: int = 500
 
 
@@ -624,21 +622,33 @@ def train_refiner(
     cfg: RefinerConfig,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
     init: BoxRefiner | None = None,
-):
+) -> tuple[BoxRefiner, dict[str, Any]]:
     """Train the box refiner for the trained ``model`` (float32; deterministic for a seed, a
     model and a thread count). Returns the refiner (eval mode) and an info dict.
 
-    ``init``: a refiner to start from (fine-tuning, e.g. for a dense network that changed);
-    None starts from random weights (``cfg.seed``). Its width and blur input are kept.
+    ``init``: a refiner to start from (fine-tuning, e.g. for a dense network that changed: the
+    fine-tuned row of docs/DETECTOR.md's refiner table); None starts from random weights
+    (``cfg.seed``).
     """
-    if cfg.score_target not in SCORE_TARGETS:
-        raise ValueError(f"score_target must be one of {SCORE_TARGETS}, got {cfg.score_target!r}")
+    _check_refiner_config(cfg, init)
     torch.set_num_threads(cfg.threads)
     start = time.perf_counter()
     samples = refiner_samples(model, cfg)
-    data_s = time.perf_counter() - start
-    refiner, info = fit_refiner(samples, cfg, on_step, init, start)
-    return refiner, {**info, "data_s": round(data_s, 1)}
+    data_s = round(time.perf_counter() - start, 1)
+    return fit_refiner(samples, cfg, on_step, init, start, data_s)
+
+
+def _check_refiner_config(cfg: RefinerConfig, init: BoxRefiner | None) -> None:
+    """ValueError for a score target, warm-up or starting refiner the config cannot train."""
+    if cfg.score_target not in SCORE_TARGETS:
+        raise ValueError(f"score_target must be one of {SCORE_TARGETS}, got {cfg.score_target!r}")
+    if cfg.warmup_steps < 0:
+        raise ValueError(f"warmup_steps must be >= 0, got {cfg.warmup_steps}")
+    if init is not None and (init.width, init.blur_input) != (cfg.width, cfg.blur_input):
+        raise ValueError(
+            f"init: a refiner of width {init.width} (blur input {init.blur_input}) cannot train "
+            f"as width {cfg.width} (blur input {cfg.blur_input}); set the config's to match"
+        )
 
 
 def fit_refiner(
@@ -647,11 +657,15 @@ def fit_refiner(
     on_step: Callable[[int, dict[str, float]], None] | None = None,
     init: BoxRefiner | None = None,
     start: float | None = None,
-):
+    data_s: float | None = None,
+) -> tuple[BoxRefiner, dict[str, Any]]:
     """The refiner's optimisation on ``refiner_samples``' output (``train_refiner`` without
-    the data). ``start``: the ``perf_counter`` the time budget counts from (default: now)."""
+    the data), on ``cfg.threads`` threads. ``start``: the ``perf_counter`` the time budget
+    counts from (default: now); ``data_s``: the data's seconds, for the info dict."""
     from agents.perception.refine import BoxRefiner
 
+    _check_refiner_config(cfg, init)
+    torch.set_num_threads(cfg.threads)
     start = time.perf_counter() if start is None else start
     crops, boxes, labels, blur = samples
     torch.manual_seed(cfg.seed)
@@ -712,9 +726,9 @@ def fit_refiner(
         "samples": len(x_all),
         "positives": int(labels.sum()),
         "steps_done": step,
+        **({} if data_s is None else {"data_s": data_s}),
         "train_s": round(time.perf_counter() - start, 1),
         "history": history,
+        **({} if init is None else {"fine_tuned": True}),
     }
-    if init is not None:
-        info["fine_tuned_from"] = "a trained refiner"
     return refiner, info
