@@ -30,20 +30,18 @@ from pathlib import Path
 
 import numpy as np
 
+from transport.cache import CACHE_ENV as CACHE_ENV  # the cache folder's variable, re-exported
+from transport.cache import cache_root
+
 OPSET = 17
 EXPORT_VERSION = 1  # bump when the exported graphs change for the same weights
-CACHE_ENV = "MAVSIM_CACHE_DIR"
 PARTS = ("dense", "refiner", "dense_int8", "refiner_int8")  # int8: ``quantize.py``
 
 
 def cache_dir() -> Path:
-    """Where exported graphs go: ``$MAVSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/mavsim``, else
-    ``~/.cache/mavsim`` (the ``onnx`` folder inside)."""
-    root = os.environ.get(CACHE_ENV)
-    if not root:
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        root = str(Path(xdg) / "mavsim") if xdg else str(Path.home() / ".cache" / "mavsim")
-    return Path(root) / "onnx"
+    """Where exported graphs go: the ``onnx`` folder of ``transport.cache.cache_root()``
+    (``$MAVSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/mavsim``, else ``~/.cache/mavsim``)."""
+    return cache_root() / "onnx"
 
 
 def weights_digest(path: str | os.PathLike[str]) -> str:

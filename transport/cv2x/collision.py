@@ -13,13 +13,16 @@ the same beacons: more collisions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import hashlib
+from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
 
+from transport.cache import load_table, save_table, table_key
 from transport.cv2x.bler import interference_bler, propagation_error
 from transport.cv2x.params import Cv2xParams
 from transport.cv2x.pathloss import winner_b1_pathloss_db
@@ -28,6 +31,8 @@ from transport.units import noise_power_dbm
 _INTERFERENCE_SPAN_M = 1500
 _MAX_INTERFERER_M = 1000.0
 _STEP3_THRESHOLD_STEP_DB = 0.1
+INTERFERENCE_CACHE = "cv2x_interference"  # transport.cache folder of the interference tables
+_MODEL_FILES = ("bler.py", "collision.py", "params.py", "pathloss.py")  # and ../units.py
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,5 +183,30 @@ def collision_table(
 
 @lru_cache(maxsize=64)
 def _interference_table(p: Cv2xParams, max_distance_m: float, step_m: float) -> NDArray:
+    """``interference_share`` on the distance grid: about 0.13 s per parameter set (one per
+    link power), 3.5 s of a fresh process's first default episode, so kept on disk too
+    (``transport.cache``, keyed by the parameters, the grid, this model's source and numpy's
+    version)."""
     grid = np.arange(0.0, max_distance_m + step_m / 2, step_m)
-    return interference_share(grid, p)
+    key = table_key(
+        params=asdict(p),
+        grid=[max_distance_m, step_m],
+        code=_model_source_digest(),
+        numpy=np.__version__,
+    )
+    table = load_table(INTERFERENCE_CACHE, key, grid.size)
+    if table is None:
+        table = interference_share(grid, p)
+        save_table(INTERFERENCE_CACHE, key, table)
+    return table
+
+
+@lru_cache(maxsize=1)
+def _model_source_digest() -> str:
+    """SHA-256 of the source files the interference tables are computed by: editing any of
+    them makes the cached tables stale, and they are computed again."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for path in (*(here / n for n in _MODEL_FILES), here.parent / "units.py"):
+        h.update(path.read_bytes())
+    return h.hexdigest()
