@@ -49,14 +49,29 @@ def test_a_table_is_read_back_from_disk_bit_for_bit(cache_dir, params, monkeypat
         _fresh(replace(params, link_power_dbm=18.0))
 
 
-@pytest.mark.parametrize("bad", ["garbage", "shape", "pickle", "dtype"])
+@pytest.mark.parametrize(
+    "bad", ["garbage", "rows", "columns", "huge", "truncated", "pickle", "dtype", "folder"]
+)
 def test_a_bad_file_is_computed_again_and_replaced(cache_dir, params, bad) -> None:
     computed = _fresh(params)
     (path,) = cache_dir.glob("*.npy")
     if bad == "garbage":
         path.write_bytes(b"\x93NUMPY not really")
-    elif bad == "shape":
+    elif bad == "rows":
         np.save(path, computed[:-1])
+    elif bad == "columns":
+        np.save(path, computed[:, :1])
+    elif bad == "huge":  # a header that claims petabytes: refused before reading
+        header = {"descr": "<f8", "fortran_order": False, "shape": (61, 2**44)}
+        with open(path, "wb") as f:
+            np.lib.format.write_array_header_1_0(f, header)
+    elif bad == "truncated":
+        path.write_bytes(path.read_bytes()[:-8])
+    elif bad == "folder":  # a folder where the file should be: computed, not replaced
+        path.unlink()
+        path.mkdir()
+        assert np.array_equal(_fresh(params), computed) and path.is_dir()
+        return
     elif bad == "dtype":
         np.save(path, computed.astype(np.float32))
     else:
@@ -72,7 +87,8 @@ def test_an_unwritable_cache_only_costs_the_computation(tmp_path, params, monkey
     collision._interference_table.cache_clear()
     table = collision._interference_table(params, *GRID)
     collision._interference_table.cache_clear()
-    assert table.shape[0] == 61 and np.isfinite(table).all()
+    grid = np.arange(0.0, GRID[0] + GRID[1] / 2, GRID[1])
+    assert np.array_equal(table, collision.interference_share(grid, params))
     assert blocked.read_text().startswith("a file")
 
 

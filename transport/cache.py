@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import tempfile
 from pathlib import Path
 
@@ -37,24 +38,44 @@ def table_key(**parts: object) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def load_table(kind: str, key: str, rows: int) -> NDArray[np.float64] | None:
-    """The float64 table (``rows`` rows) stored under ``key``, or None where there is none that
-    reads back whole."""
+def load_table(kind: str, key: str, shape: tuple[int, int]) -> NDArray[np.float64] | None:
+    """The float64 table of ``shape`` stored under ``key``, or None where there is none that
+    reads back whole (the header is checked against ``shape`` and the file's size before any
+    data is read)."""
     path = cache_root() / kind / f"{key}.npy"
     try:
-        if path.stat().st_size > MAX_TABLE_BYTES:
+        size = path.stat().st_size
+        if size > MAX_TABLE_BYTES:
             return None
-        table = np.load(path, allow_pickle=False)
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                header = np.lib.format.read_array_header_1_0(f)
+            elif version == (2, 0):
+                header = np.lib.format.read_array_header_2_0(f)
+            else:
+                return None
+            got_shape, fortran, dtype = header
+            count = int(np.prod(shape))
+            if (
+                tuple(got_shape) != tuple(shape)
+                or fortran
+                or dtype != np.dtype("<f8")
+                or f.tell() + 8 * count != size
+            ):
+                return None
+            data = f.read(8 * count)
     except (OSError, ValueError, EOFError):
         return None
-    if table.dtype != np.float64 or table.ndim != 2 or table.shape[0] != rows:
+    if len(data) != 8 * count:
         return None
-    return table
+    return np.frombuffer(data, dtype="<f8").reshape(shape).copy()
 
 
 def save_table(kind: str, key: str, table: NDArray[np.float64]) -> None:
-    """Store ``table`` under ``key`` (written to a temporary file, then renamed: readers in
-    other processes never see half a file); a cache that cannot be written is skipped."""
+    """Store ``table`` under ``key`` (written to a temporary file, flushed to disk, then
+    renamed: readers in other processes never see half a file); a cache that cannot be written
+    is skipped."""
     folder = cache_root() / kind
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -63,7 +84,21 @@ def save_table(kind: str, key: str, table: NDArray[np.float64]) -> None:
         return
     try:
         with os.fdopen(fd, "wb") as f:
-            np.save(f, np.ascontiguousarray(table, dtype=np.float64), allow_pickle=False)
+            np.save(f, np.ascontiguousarray(table, dtype="<f8"), allow_pickle=False)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, folder / f"{key}.npy")
     except OSError:
+        pass
+    finally:
         Path(tmp).unlink(missing_ok=True)
+
+
+def host_features() -> list[str]:
+    """The machine and the SIMD features numpy runs on: numpy picks its float64 exp / log
+    kernels by CPU, so a table is only exact on a host like the one that computed it."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # another numpy layout: the machine alone
+        features = {}
+    return [platform.machine(), *sorted(k for k, v in features.items() if v)]

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
 
-from transport.cache import load_table, save_table, table_key
+from transport.cache import host_features, load_table, save_table, table_key
 from transport.cv2x.bler import interference_bler, propagation_error
 from transport.cv2x.params import Cv2xParams
 from transport.cv2x.pathloss import winner_b1_pathloss_db
@@ -183,18 +183,23 @@ def collision_table(
 
 @lru_cache(maxsize=64)
 def _interference_table(p: Cv2xParams, max_distance_m: float, step_m: float) -> NDArray:
-    """``interference_share`` on the distance grid: about 0.13 s per parameter set (one per
-    link power), 3.5 s of a fresh process's first default episode, so kept on disk too
-    (``transport.cache``, keyed by the parameters, the grid, this model's source and numpy's
-    version)."""
+    """``interference_share`` on the distance grid: 0.13-0.6 s per parameter set (one per link
+    power), 3.5 s of a fresh process's first default episode, so kept on disk too
+    (``transport.cache``, keyed by the parameters, the grid, this model's source, numpy's
+    version and the host's SIMD features)."""
     grid = np.arange(0.0, max_distance_m + step_m / 2, step_m)
+    source = _model_source_digest()
+    if not source:  # the model's source files are not there to key the tables by
+        return interference_share(grid, p)
     key = table_key(
         params=asdict(p),
         grid=[max_distance_m, step_m],
-        code=_model_source_digest(),
+        code=source,
         numpy=np.__version__,
+        host=host_features(),
     )
-    table = load_table(INTERFERENCE_CACHE, key, grid.size)
+    shape = (grid.size, _interferer_offsets(p).size)
+    table = load_table(INTERFERENCE_CACHE, key, shape)
     if table is None:
         table = interference_share(grid, p)
         save_table(INTERFERENCE_CACHE, key, table)
@@ -203,10 +208,14 @@ def _interference_table(p: Cv2xParams, max_distance_m: float, step_m: float) -> 
 
 @lru_cache(maxsize=1)
 def _model_source_digest() -> str:
-    """SHA-256 of the source files the interference tables are computed by: editing any of
-    them makes the cached tables stale, and they are computed again."""
+    """SHA-256 of the source files the interference tables are computed by (editing any of
+    them makes the cached tables stale, and they are computed again); "" where they cannot be
+    read."""
     h = hashlib.sha256()
     here = Path(__file__).resolve().parent
-    for path in (*(here / n for n in _MODEL_FILES), here.parent / "units.py"):
-        h.update(path.read_bytes())
+    try:
+        for path in (*(here / n for n in _MODEL_FILES), here.parent / "units.py"):
+            h.update(path.read_bytes())
+    except OSError:
+        return ""
     return h.hexdigest()
