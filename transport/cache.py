@@ -10,14 +10,16 @@ how fast a result comes, never the result.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import platform
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
+from transport.atomic import write_bytes_atomic
 
 CACHE_ENV = "MAVSIM_CACHE_DIR"
 MAX_TABLE_BYTES = 64 << 20  # a cached table larger than this is not read
@@ -73,25 +75,14 @@ def load_table(kind: str, key: str, shape: tuple[int, int]) -> NDArray[np.float6
 
 
 def save_table(kind: str, key: str, table: NDArray[np.float64]) -> None:
-    """Store ``table`` under ``key`` (written to a temporary file, flushed to disk, then
-    renamed: readers in other processes never see half a file); a cache that cannot be written
-    is skipped."""
-    folder = cache_root() / kind
+    """Store ``table`` under ``key`` (``write_bytes_atomic``: readers in other processes never
+    see half a file); a cache that cannot be written is skipped."""
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(table, dtype="<f8"), allow_pickle=False)
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        write_bytes_atomic(cache_root() / kind / f"{key}.npy", buf.getvalue())
     except OSError:
         return
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, np.ascontiguousarray(table, dtype="<f8"), allow_pickle=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, folder / f"{key}.npy")
-    except OSError:
-        pass
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def host_features() -> list[str]:

@@ -23,13 +23,13 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-import tempfile
 import warnings
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from transport.atomic import write_bytes_atomic
 from transport.cache import CACHE_ENV as CACHE_ENV  # the cache folder's variable, re-exported
 from transport.cache import cache_root
 
@@ -151,11 +151,7 @@ def cached_graph(weights: str | os.PathLike[str], part: str, build) -> bytes:
         pass
     data = build()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
+        write_bytes_atomic(path, data)
     except OSError:
         pass
     return data

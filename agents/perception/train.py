@@ -336,7 +336,6 @@ def train_slim(
     ``cfg.slim_steps`` distilled from the full one (``finetune`` with the full network as the
     teacher), on the frames of seed ``cfg.seed + 1``'s stream (frames the first stage did not
     see in that order). Deterministic for a seed on a given machine and thread count."""
-    import copy
     import dataclasses
 
     from agents.perception.slim import slim
